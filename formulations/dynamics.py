@@ -12,7 +12,9 @@ wrench the arm applies to the object, about the grasp point, world frame,
 the normal force in newtons that the surface applies to the point, along the
 unit normal (Part II Remark 2, eq 17).  Hence ``J_c = J_object - J_tool`` for
 grasps and ``n^T J_point`` for surfaces, all from ``LOCAL_WORLD_ALIGNED``
-frame Jacobians.
+frame Jacobians.  The rows themselves come from the one constraint kernel,
+:class:`formulations.constraint_kernel.ConstraintKernel`; the functions here add the
+input checks and the kinematics pass.
 """
 
 from __future__ import annotations
@@ -25,8 +27,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from formulations._checks import as_vector
 from formulations.assembly import Assembly
+from formulations.constraint_kernel import ConstraintKernel
 from formulations.errors import UnknownNameError
-from formulations.surfaces import Surface
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
@@ -113,23 +115,6 @@ def _kinematics(assembly: Assembly, data: pin.Data, q: NDArray[np.float64], v: N
     pin.updateFramePlacements(model, data)
 
 
-def _surface_rows(
-    assembly: Assembly, data: pin.Data, fid: int, surface: Surface, with_drift: bool
-) -> tuple[NDArray[np.float64], float]:
-    model = assembly.model
-    J6 = pin.getFrameJacobian(model, data, fid, LWA)
-    p = data.oMf[fid].translation
-    if not with_drift:
-        return surface.normal(p) @ J6[:3], 0.0
-    pdot = pin.getFrameVelocity(model, data, fid, LWA).linear
-    sp = surface.evaluate(p, pdot)
-    n, g = sp.normal, np.linalg.norm(sp.gradient)
-    acc = pin.getFrameClassicalAcceleration(model, data, fid, LWA).linear
-    # d/dt (n(q)^T J_p(q)) v  with  n' = (I - n n^T) H p' / |grad|
-    ndot = (sp.hessian @ pdot - n * (n @ sp.hessian @ pdot)) / g
-    return n @ J6[:3], float(n @ acc + ndot @ pdot)
-
-
 def constraint_terms(
     assembly: Assembly, data: pin.Data, q: ArrayLike, v: ArrayLike, *, kinematics_done: bool = False
 ) -> ConstraintTerms:
@@ -145,40 +130,22 @@ def constraint_terms(
     """
     q = as_vector(q, assembly.nq, "q")
     v = as_vector(v, assembly.nv, "v")
-    model = assembly.model
     if not kinematics_done:
         _kinematics(assembly, data, q, v)
-    J = np.zeros((assembly.n_constraints, model.nv))
+    kernel = ConstraintKernel(assembly, data=data)
+    J = np.zeros((assembly.n_constraints, assembly.nv))
     drift = np.zeros(assembly.n_constraints)
-    for b in assembly.constraint_blocks:
-        if b.kind == "surface":
-            contact = assembly.contacts[b.entry]
-            J[b.rows], drift[b.rows] = _surface_rows(assembly, data, b.frame_a, contact.surface, True)
-            continue
-        Ja = pin.getFrameJacobian(model, data, b.frame_a, LWA)
-        Jb = pin.getFrameJacobian(model, data, b.frame_b, LWA)
-        aa = pin.getFrameClassicalAcceleration(model, data, b.frame_a, LWA).vector
-        ab = pin.getFrameClassicalAcceleration(model, data, b.frame_b, LWA).vector
-        J[b.rows] = (Ja - Jb)[b.selection]
-        drift[b.rows] = (aa - ab)[b.selection]
+    kernel.rows(J, None)
+    kernel.drift(drift)
     return ConstraintTerms(J, drift)
 
 
 def constraint_jacobian(assembly: Assembly, data: pin.Data, q: ArrayLike) -> NDArray[np.float64]:
     """The stacked constraint Jacobian ``J_c(q)`` alone (see :func:`constraint_terms`)."""
     q = as_vector(q, assembly.nq, "q")
-    model = assembly.model
-    pin.computeJointJacobians(model, data, q)
-    pin.updateFramePlacements(model, data)
-    J = np.zeros((assembly.n_constraints, model.nv))
-    for b in assembly.constraint_blocks:
-        if b.kind == "surface":
-            contact = assembly.contacts[b.entry]
-            J[b.rows], _ = _surface_rows(assembly, data, b.frame_a, contact.surface, False)
-            continue
-        Ja = pin.getFrameJacobian(model, data, b.frame_a, LWA)
-        Jb = pin.getFrameJacobian(model, data, b.frame_b, LWA)
-        J[b.rows] = (Ja - Jb)[b.selection]
+    pin.computeJointJacobians(assembly.model, data, q)
+    J = np.zeros((assembly.n_constraints, assembly.nv))
+    ConstraintKernel(assembly, data=data).rows(J, None)
     return J
 
 
@@ -190,19 +157,7 @@ def constraint_residual(assembly: Assembly, data: pin.Data, q: ArrayLike) -> NDA
     (the signed distance to first order, Part II eq 15).
     """
     q = as_vector(q, assembly.nq, "q")
-    model = assembly.model
-    pin.framesForwardKinematics(model, data, q)
+    pin.forwardKinematics(assembly.model, data, q)
     out = np.zeros(assembly.n_constraints)
-    for b in assembly.constraint_blocks:
-        Ma = data.oMf[b.frame_a]
-        if b.kind == "surface":
-            contact = assembly.contacts[b.entry]
-            p = Ma.translation
-            out[b.rows] = contact.surface.value(p) / np.linalg.norm(contact.surface.gradient(p))
-            continue
-        Mb = data.oMf[b.frame_b]
-        e = np.zeros(6)
-        e[:3] = Ma.translation - Mb.translation
-        e[3:] = Mb.rotation @ pin.log3(Mb.rotation.T @ Ma.rotation)
-        out[b.rows] = e[b.selection]
+    ConstraintKernel(assembly, data=data).residual(out)
     return out

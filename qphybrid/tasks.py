@@ -1,8 +1,8 @@
 """Motion tasks of the per-step QP: desired accelerations ``J(q) qdd + J'(q, qd) qd = xdd*``.
 
 A :class:`~qphybrid.qp.HybridQP` evaluates each task of a
-:class:`~qphybrid.command.Command` at the step's state through a
-:class:`TaskContext` and gets its rows as :class:`TaskRows`.  The tasks here:
+:class:`~qphybrid.command.Command` on the step's :class:`~qphybrid.context.StepContext`
+(kinematics computed once for the step) and gets its rows as :class:`TaskRows`.  The tasks here:
 the object's CoM acceleration (:class:`ObjectAccelerationTask`), a frame's
 acceleration (:class:`FrameAccelerationTask`) and joint accelerations
 (:class:`JointAccelerationTask`, e.g. :func:`posture_task`).
@@ -11,7 +11,7 @@ acceleration (:class:`FrameAccelerationTask`) and joint accelerations
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -21,8 +21,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from formulations._checks import as_vector
 from formulations.assembly import Assembly
-from formulations.errors import ParameterError, ShapeError, UnknownNameError
+from formulations.errors import ParameterError, ShapeError
 from qphybrid._checks import _check_weight_size, _rows_spec, _state, _states, _vec, _weight
+from qphybrid.context import StepContext, joint_columns
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.intp]
@@ -49,30 +50,9 @@ class TaskRows(NamedTuple):
     object_only: bool = False
 
 
-class TaskContext:
-    """What a task sees at evaluation: kinematics and dynamics are computed on ``data`` for ``(q, v)``.
-
-    Attributes: ``assembly``, ``model``, ``data``, ``q``, ``v``, and the cached
-    name lookups ``frame_id(name) -> int`` and ``joint_columns(names) -> v indices``.
-    One instance per :class:`HybridQP`, refreshed every step: do not keep it.
-    """
-
-    __slots__ = ("assembly", "data", "frame_id", "joint_columns", "model", "object_root", "q", "v")
-
-    def __init__(
-        self,
-        assembly: Assembly,
-        model: pin.Model,
-        data: pin.Data,
-        q: Array,
-        v: Array,
-        frame_id: Callable[[str], int],
-        joint_columns: Callable[[tuple[str, ...] | None], IntArray],
-    ) -> None:
-        self.assembly, self.model, self.data, self.q, self.v = assembly, model, data, q, v
-        self.frame_id, self.joint_columns = frame_id, joint_columns
-        #: the object is a root body of the model (its frames' Jacobians have no arm columns)
-        self.object_root = bool(assembly.object_joint > 0 and model.parents[assembly.object_joint] == 0)
+#: What a task reads when it is evaluated: the step's :class:`~qphybrid.context.StepContext`
+#: (kinematics and dynamics already computed on its ``data``, cached name lookups).
+TaskContext = StepContext
 
 
 class AccelerationTask(ABC):
@@ -223,7 +203,7 @@ def posture_task(
 ) -> JointAccelerationTask:
     """A PD posture task ``qdd* = kp (q_ref - q) - kd qd`` on the actuated joints (or ``joints``).
 
-    The DESIGN's null-space posture for redundant arms: give it a small weight
+    The null-space posture of redundant arms (``docs/qp.md``): give it a small weight
     so the motion and force tasks dominate.  ``q_ref - q`` is
     ``pin.difference(model, q, q_ref)`` (configuration-manifold aware).
     """
@@ -240,14 +220,4 @@ def posture_task(
     return JointAccelerationTask(kp * err[cols] - kd * v[cols], names, weight)
 
 
-def _joint_columns(assembly: Assembly, joints: tuple[str, ...] | None) -> IntArray:
-    if joints is None:
-        return assembly.actuated_v
-    model = assembly.model
-    cols: list[int] = []
-    for name in joints:
-        if not model.existJointName(name):
-            raise UnknownNameError("joint", name, [n for n in model.names[1:]])
-        jm = model.joints[model.getJointId(name)]
-        cols.extend(range(jm.idx_v, jm.idx_v + jm.nv))
-    return np.asarray(cols, dtype=np.intp)
+_joint_columns = joint_columns

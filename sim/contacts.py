@@ -15,8 +15,8 @@ import numpy as np
 import pinocchio as pin
 
 from formulations.assembly import Assembly
+from formulations.constraint_kernel import LWA
 from formulations.surfaces import Plane, Surface
-from sim.constraints import LWA
 from sim.numerics import FloatArray, Guard
 
 

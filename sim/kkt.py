@@ -46,7 +46,7 @@ import pinocchio as pin
 from scipy.linalg.blas import daxpy, dsyrk, dtrsm, dtrsv
 from scipy.linalg.lapack import dpotrf, dpotrs
 
-from sim.constraints import ConstraintSet
+from formulations.constraint_kernel import ConstraintKernel
 from sim.contacts import ElasticContacts
 from sim.disturbances import Disturbance
 from sim.numerics import NONE, NONE2, FloatArray, Guard
@@ -72,7 +72,7 @@ class Evaluation:
 
     __slots__ = ("A", "C", "J", "b", "c", "drift", "ext", "f", "fe", "h", "lam", "pen", "phi", "rows")
 
-    def __init__(self, constraints: ConstraintSet, nv: int) -> None:
+    def __init__(self, constraints: ConstraintKernel, nv: int) -> None:
         nc = constraints.nc
         self.A = np.zeros((nv, nc + 1), order="F")
         self.J = self.A.T[:nc]
@@ -103,7 +103,7 @@ class KKT:
         self,
         model: pin.Model,
         data: pin.Data,
-        constraints: ConstraintSet,
+        constraints: ConstraintKernel,
         contacts: ElasticContacts,
         guard: Guard,
         *,

@@ -1,6 +1,6 @@
 """The plant's non-finite watch: cheap finiteness tests and the internal signal of the fast path.
 
-The plant's kernels (:mod:`sim.kkt`, :mod:`sim.constraints`, :mod:`sim.contacts`,
+The plant's kernels (:mod:`sim.kkt`, :mod:`formulations.constraint_kernel`, :mod:`sim.contacts`,
 :mod:`sim.projection`) run unchecked on the fast path.  When a step's result is
 not finite, :class:`sim.plant.Plant` re-runs it with ``Guard.checking`` set, so
 that every kernel checks what it computes and records the first bad quantity in

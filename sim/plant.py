@@ -23,8 +23,9 @@ dynamics (Part II eqs 9a-b; Part III eq 35 for several arms on one object)
   damper), acting along its unit normal ``n_k`` on the contact point whose
   ``LOCAL_WORLD_ALIGNED`` linear Jacobian is ``J_k``.
 
-The parts live in their own modules: :mod:`sim.constraints` (the stacked
-``J_c``, ``J_c' qd`` and ``Phi``), :mod:`sim.contacts` (elastic contacts and
+The parts live in their own modules: :mod:`formulations.constraint_kernel`
+(the stacked ``J_c``, ``J_c' qd`` and ``Phi``, the one kernel the controller
+shares), :mod:`sim.contacts` (elastic contacts and
 their events), :mod:`sim.kkt` (the KKT solve), :mod:`sim.integrators` (RK4 on
 the manifold, semi-implicit Euler), :mod:`sim.projection` (the manifold
 projection) and :mod:`sim.stability` (fastest modes, the step-size warning);
@@ -114,8 +115,8 @@ from numpy.typing import ArrayLike
 
 from formulations._checks import as_matrix, as_vector, positive
 from formulations.assembly import Assembly
+from formulations.constraint_kernel import ConstraintKernel, ConstraintRows
 from formulations.errors import NonFiniteError, ParameterError, ShapeError, UnknownNameError
-from sim.constraints import ConstraintRows, ConstraintSet
 from sim.contacts import ContactEvent, ElasticContacts
 from sim.disturbances import Disturbance, evaluate_checked
 from sim.errors import OffManifoldError, PlantStateError, SimulationDivergedError, StepSizeWarning
@@ -227,7 +228,7 @@ class Plant:
         # chart correction of RK4 only where a joint is not a vector space (free-flyer, planar, spherical)
         self._lie = has_lie_joints(model)
         self._rk4 = RK4(model, lie=self._lie)
-        self._constraints = ConstraintSet(assembly, model, self._data)
+        self._constraints = ConstraintKernel(assembly, model, self._data)
         self._grasps = self._constraints.grasps
         self._rigid = self._constraints.rigid
         self._contacts = ElasticContacts(assembly, model, self._data)

@@ -14,7 +14,7 @@ of ``M`` and ``J_c``, :meth:`sim.kkt.KKT.evaluate_position`), which the position
 projection keeps current as it moves ``q``; the velocity-dependent terms are
 evaluated after both (:meth:`sim.kkt.KKT.evaluate_velocity`).  The usual case costs only the checks: after an
 RK4 step ``|Phi|_inf`` is about 1e-14, which the cheap certificate
-:meth:`sim.constraints.ConstraintSet.residual_within` confirms without the exact
+:meth:`formulations.constraint_kernel.ConstraintKernel.residual_within` confirms without the exact
 residual, and ``|J_c v|`` is as small.
 """
 

@@ -20,8 +20,8 @@ import numpy as np
 import pinocchio as pin
 from scipy.linalg import eigh
 
+from formulations.constraint_kernel import LWA
 from formulations.errors import UnknownNameError
-from sim.constraints import LWA
 from sim.contacts import ElasticContacts
 from sim.errors import StepSizeWarning
 from sim.integrators import METHODS

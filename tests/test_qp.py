@@ -596,7 +596,7 @@ def test_fast_constraint_terms_equal_formulations(scene):
     np.testing.assert_allclose(qp.constraint_residual(q), constraint_residual(asm, asm.create_data(), q), atol=1e-12)
     if asm.grasps:  # the grasp offsets the Solution reports, read off J_c
         qp.constraint_terms(q, v)
-        np.testing.assert_allclose(qp._grasp_offsets(), asm.grasp_offsets(asm.create_data(), q), atol=1e-12)
+        np.testing.assert_allclose(qp.context.grasp_offsets, asm.grasp_offsets(asm.create_data(), q), atol=1e-12)
 
 
 def test_baumgarte_stabilization_acts_on_the_residual():

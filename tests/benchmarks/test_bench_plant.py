@@ -65,7 +65,7 @@ def test_ratio_plant_over_baseline(benchmark, scene):
 
 
 # ---------------------------------------------------------------------------------------------- finer benchmarks
-# One evaluation of the dynamics, and the parts of a plant step (internals of sim.kkt, sim.constraints and
+# One evaluation of the dynamics, and the parts of a plant step (internals of sim.kkt, the constraint kernel and
 # sim.integrators, timed at the scene's start state), to see where a step's time goes.
 def _stage_inputs(scene):
     asm, q, v, tau = scene

@@ -1,17 +1,22 @@
-"""The rigid constraints of an assembly on the plant's fast path: stacked ``J_c``, ``J_c' qd`` and ``Phi(q)``.
+"""The one constraint kernel: stacked ``J_c``, ``J_c' qd``, ``Phi(q)`` and the grasp offsets of an assembly.
 
-:class:`ConstraintSet` computes the rows of
-:func:`formulations.dynamics.constraint_terms` and the residual of
-:func:`formulations.dynamics.constraint_residual`, without their input checks
-(tested equal), from a ``pin.Data`` whose kinematics are current:
+Every user of the closure constraints reads them here: the plant's KKT solve and
+projection (:mod:`sim.kkt`, :mod:`sim.projection`), the controller's step context
+(:mod:`qphybrid.context`), and the checked functions of :mod:`formulations.dynamics`
+(which add input checks and the kinematics pass).  :class:`ConstraintKernel` works
+on a ``pin.Data`` whose kinematics are current and never checks its inputs:
 
-- a grasp (weld, or a selection of its rows) between frames ``a`` (the tool)
-  and ``b`` (the grasp point on the object): ``J_a - J_b`` in
+- a grasp (weld, or a selection of its rows) between frames ``a`` (the grasp
+  point on the object) and ``b`` (the arm's tool): ``J_a - J_b`` in
   ``LOCAL_WORLD_ALIGNED``, the drift ``a_a - a_b`` of the classical frame
   accelerations at ``qdd = 0``, and the residual ``[p_a - p_b; R_b log3(R_b^T R_a)]``;
 - a rigid surface ``phi(p) = 0`` at a contact frame: the row ``n^T J_p``, the
   normal drift (with the curvature term for a curved surface), and the
-  normalized residual ``phi(p) / |grad phi(p)|``.
+  normalized residual ``phi(p) / |grad phi(p)|`` (seed Part II eqs 15-16);
+- the grasp offsets ``r_i = p_i - p_c`` from the object's CoM to each grasp point
+  (seed Part III eq 9; ``docs/conventions.md``).
+
+Sign of the multipliers: see :mod:`formulations.dynamics`.
 """
 
 from __future__ import annotations
@@ -25,10 +30,10 @@ from numpy.typing import NDArray
 
 from formulations.assembly import Assembly
 from formulations.surfaces import Plane, Surface
-from sim.numerics import FloatArray
 
+FloatArray = NDArray[np.float64]
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-#: ``prec / tol`` of the weld certificate in :meth:`ConstraintSet.residual_within`: 1 / (2 sqrt(3)).
+#: ``prec / tol`` of the weld certificate in :meth:`ConstraintKernel.residual_within`: 1 / (2 sqrt(3)).
 _CERTIFICATE = 0.5 / math.sqrt(3.0)
 
 
@@ -41,7 +46,7 @@ class ConstraintRows(NamedTuple):
 
 
 class Grasp(NamedTuple):
-    """A grasp's rows: ``rows`` of the stack, between frames ``frame_a`` (tool) and ``frame_b`` (object)."""
+    """A grasp's rows: ``rows`` of the stack, between frames ``frame_a`` (object) and ``frame_b`` (tool)."""
 
     name: str
     arm: str
@@ -61,11 +66,18 @@ class RigidSurface(NamedTuple):
     plane: tuple[FloatArray, float] | None
 
 
-class ConstraintSet:
-    """The stacked rigid constraints (layout of :attr:`Assembly.constraint_blocks`) read from one ``pin.Data``."""
+class ConstraintKernel:
+    """The stacked rigid constraints (layout of :attr:`Assembly.constraint_blocks`) read from one ``pin.Data``.
 
-    def __init__(self, assembly: Assembly, model: pin.Model, data: pin.Data) -> None:
-        self.model, self.data = model, data
+    ``model`` defaults to ``assembly.model`` and ``data`` to a new one; the kernel keeps no
+    state of its own between calls but scratch buffers (one kernel per ``data``).
+    """
+
+    def __init__(self, assembly: Assembly, model: pin.Model | None = None, data: pin.Data | None = None) -> None:
+        model = assembly.model if model is None else model
+        self.model = model
+        self.data = model.createData() if data is None else data
+        self.planar = assembly.planar
         self.nc, self.nv = int(assembly.n_constraints), int(model.nv)
         self.blocks = list(assembly.constraint_blocks)
         self.grasps: list[Grasp] = []
@@ -85,6 +97,9 @@ class ConstraintSet:
         self._certifiable = not self.selected and all(s.plane is not None for s in self.rigid)
         self._e6 = np.zeros(6)
         self._zero_v = np.zeros(self.nv)
+        # grasp offsets, in constraint order: the object's CoM frame and each grasp point's frame
+        self.object_frame = int(assembly.object_frame) if assembly.obj is not None else -1
+        self.grasp_points = [g.frame_a for g in self.grasps]
 
     def block_index(self, row: int) -> int:
         """The index of the constraint block holding stacked row ``row``."""
@@ -204,6 +219,21 @@ class ConstraintSet:
             Hp = sp.hessian @ pdot
             drift[s.row] = n @ acc + ((Hp - n * (n @ Hp)) / gn) @ pdot
 
+    def grasp_offsets(self) -> FloatArray:
+        """``r_i = p_i - p_c`` (world), one row per grasp in constraint order (planar: ``(x, y)``).
+
+        Reads the joint placements ``data.oMi`` (current after any kinematics pass).
+        """
+        d = 2 if self.planar else 3
+        if not self.grasp_points:
+            return np.zeros((0, d))
+        model, data = self.model, self.data
+        place = pin.updateFramePlacement
+        p_c = place(model, data, self.object_frame).translation
+        r = np.array([place(model, data, f).translation for f in self.grasp_points])
+        r -= p_c
+        return r[:, :d] if self.planar else r
+
     def at(self, q: FloatArray, v: FloatArray, *, with_drift: bool = True) -> ConstraintRows:
         """``J_c``, ``J_c' qd`` (zero unless ``with_drift``) and ``Phi`` at ``(q, v)``: runs the kinematics first."""
         model, data = self.model, self.data
@@ -222,8 +252,8 @@ class ConstraintSet:
 class BoundRows:
     """``J_c`` and ``J_c' qd`` written into fixed buffers, the per-weld views prebound (the fast path).
 
-    :meth:`fill_J` is :meth:`ConstraintSet.rows` (without ``Phi``),
-    :meth:`fill_drift` is :meth:`ConstraintSet.drift` (same numbers) and
+    :meth:`fill_J` is :meth:`ConstraintKernel.rows` (without ``Phi``),
+    :meth:`fill_drift` is :meth:`ConstraintKernel.drift` (same numbers) and
     :meth:`fill` both in one loop over the welds: per weld, two
     ``getFrameJacobian`` and two ``getFrameClassicalAcceleration`` calls and
     two subtractions into views.
@@ -231,7 +261,7 @@ class BoundRows:
 
     __slots__ = ("_J", "_cs", "_drift", "_welds")
 
-    def __init__(self, cs: ConstraintSet, J: FloatArray, drift: FloatArray) -> None:
+    def __init__(self, cs: ConstraintKernel, J: FloatArray, drift: FloatArray) -> None:
         self._cs, self._J, self._drift = cs, J, drift
         self._welds = tuple((g.frame_a, g.frame_b, J[g.rows], drift[g.rows]) for g in cs.welds)
 
@@ -268,4 +298,4 @@ class BoundRows:
             cs.drift_rest(self._drift)
 
 
-__all__ = ["LWA", "BoundRows", "ConstraintRows", "ConstraintSet", "Grasp", "RigidSurface"]
+__all__ = ["LWA", "BoundRows", "ConstraintKernel", "ConstraintRows", "Grasp", "RigidSurface"]

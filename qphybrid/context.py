@@ -1,0 +1,186 @@
+r"""One evaluation of the controller's model per control step: :class:`StepContext`.
+
+Everything downstream of the measurement reads the state's kinematics and dynamics from
+here, computed once per step (``docs/architecture.md``, "One control step"):
+
+- ``M``, ``h`` (``pin.computeAllTerms``: also the world joint Jacobians, the placements and
+  the classical accelerations at ``qdd = 0`` that frame Jacobians and drifts read);
+- ``J_c``, its drift ``J_c' qd`` and, when asked for, ``Phi(q)``, from the one constraint
+  kernel (:class:`formulations.constraint_kernel.ConstraintKernel`, which the plant uses too);
+- the grasp offsets ``r_i``, the grasp matrix ``Q_s`` (seed Part III eq 9), and the
+  internal-force projector of a metric (eq 28), each computed on first use and kept
+  until the next :meth:`StepContext.update`;
+- the measured forces of the step (:attr:`surface_forces`, :attr:`grasp_wrenches`).
+
+The laws, the QP's terms and the decoding of its solution read one context; none of them
+calls Pinocchio's kinematics again.  A context belongs to one controller (its own
+``pin.Data``); do not share it between threads.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import NDArray
+
+from formulations.assembly import Assembly
+from formulations.constraint_kernel import LWA, ConstraintKernel
+from formulations.errors import UnknownNameError
+from formulations.grasp import grasp_matrix
+
+Array = NDArray[np.float64]
+
+__all__ = ["StepContext", "joint_columns"]
+
+
+def joint_columns(assembly: Assembly, joints: tuple[str, ...] | None) -> NDArray[np.intp]:
+    """Velocity indices of the named joints of ``assembly`` (``None``: the actuated joints, in order)."""
+    if joints is None:
+        return assembly.actuated_v
+    model = assembly.model
+    cols: list[int] = []
+    for name in joints:
+        if not model.existJointName(name):
+            raise UnknownNameError("joint", name, [n for n in model.names[1:]])
+        jm = model.joints[model.getJointId(name)]
+        cols.extend(range(jm.idx_v, jm.idx_v + jm.nv))
+    return np.asarray(cols, dtype=np.intp)
+
+
+class StepContext:
+    """The state of one control step and what was computed from it (see the module docstring).
+
+    Attributes (valid after :meth:`update`, views into fixed memory: copy what you keep):
+        t, q, v: the sample time and the measured state.
+        M, h: the joint-space inertia and nonlinear effects ``C qd + G`` (seed Part II eq 9a).
+        J, drift: the stacked constraint Jacobian and ``J_c' qd`` (constraint-block order).
+        phi: ``Phi(q)`` (only when :meth:`update` was asked for the residual).
+        surface_forces, grasp_wrenches: the measured forces handed in with the state.
+        step: how many updates this context has seen.
+    """
+
+    def __init__(self, assembly: Assembly) -> None:
+        self.assembly = assembly
+        self.model = assembly.model
+        self.data = assembly.create_data()
+        self.kernel = ConstraintKernel(assembly, self.model, self.data)
+        nc, nv = assembly.n_constraints, assembly.nv
+        self.nc, self.nv, self.na = nc, nv, assembly.n_actuated
+        self.J = np.zeros((nc, nv))
+        self.drift = np.zeros(nc)
+        self.phi = np.zeros(nc)
+        self._rows = self.kernel.bind(self.J, self.drift)
+        # Pinocchio keeps data.M and data.nle in place: these views stay valid across updates
+        self.M: Array = self.data.M
+        self.h: Array = self.data.nle
+        self.t = 0.0
+        self.q: Array = np.zeros(assembly.nq)
+        self.v: Array = np.zeros(nv)
+        self.surface_forces: Mapping[str, float] | Any = None
+        self.grasp_wrenches: Mapping[str, Any] | Any = None
+        self.step = 0
+        self.grasp_kinds = tuple(b.kind for b in assembly.constraint_blocks if b.kind != "surface")
+        #: the object is a root body of the model (its frames' Jacobians have no arm columns)
+        oj = assembly.object_joint
+        self.object_root = bool(oj > 0 and self.model.parents[oj] == 0)
+        self._cache: dict[Any, Any] = {}
+        self._frame_ids: dict[str, int] = {}
+        self._joint_cols: dict[tuple[str, ...] | None, NDArray[np.intp]] = {None: assembly.actuated_v}
+
+    def update(
+        self,
+        q: Array,
+        v: Array,
+        t: float = 0.0,
+        *,
+        surface_forces: Any = None,
+        grasp_wrenches: Any = None,
+        residual: bool = False,
+    ) -> StepContext:
+        """Evaluate the model at ``(q, v)`` (already checked arrays of the right sizes); returns ``self``."""
+        self.t, self.q, self.v = t, q, v
+        self.surface_forces, self.grasp_wrenches = surface_forces, grasp_wrenches
+        pin.computeAllTerms(self.model, self.data, q, v)
+        if self.nc:
+            self._rows.fill()
+            if residual:
+                self.kernel.residual(self.phi)
+        self._cache.clear()
+        self.step += 1
+        return self
+
+    # ------------------------------------------------------------------ grasp geometry (once per step)
+    @property
+    def grasp_offsets(self) -> Array:
+        """``r_i = p_i - p_c`` (world), one row per grasp in constraint order (seed Part III eq 9)."""
+        r = self._cache.get("r")
+        if r is None:
+            r = self._cache["r"] = self.kernel.grasp_offsets()
+        return r
+
+    @property
+    def grasp_matrix(self) -> Array:
+        """``Q_s`` at this step's offsets, columns in constraint order (seed Part III eqs 8-9, sign corrected)."""
+        Q = self._cache.get("Q")
+        if Q is None:
+            Q = self._cache["Q"] = grasp_matrix(self.grasp_offsets, self.grasp_kinds)
+        return Q
+
+    def internal_projector(self, W: Array | None = None) -> Array:
+        """``P_W = I - Q_W^+ Q_s``: the internal part of the stacked wrenches in the metric ``F^T W F``.
+
+        ``W=None`` is Moore-Penrose.  ``Q_W^+ = W^-1 Q^T (Q W^-1 Q^T)^-1`` (seed Part III eq 28);
+        cached per ``W`` object for the step.
+        """
+        key = ("P", id(W))
+        P = self._cache.get(key)
+        if P is None:
+            Q = self.grasp_matrix
+            X = Q.T if W is None else np.linalg.solve(W, Q.T)
+            P = np.eye(Q.shape[1]) - X @ np.linalg.solve(Q @ X, Q)
+            self._cache[key] = P
+        return P
+
+    def cached(self, key: Any, make: Any) -> Any:
+        """``make()`` once per step under ``key`` (for quantities several readers need)."""
+        value = self._cache.get(key)
+        if value is None:
+            value = self._cache[key] = make()
+        return value
+
+    # ------------------------------------------------------------------ name lookups (cached)
+    def frame_id(self, name: str) -> int:
+        """The id of frame ``name``; :class:`~formulations.errors.UnknownNameError` lists the frames otherwise."""
+        fid = self._frame_ids.get(name)
+        if fid is None:
+            if not self.model.existFrame(name):
+                raise UnknownNameError("frame", name, [f.name for f in self.model.frames])
+            fid = self._frame_ids[name] = int(self.model.getFrameId(name))
+        return fid
+
+    def joint_columns(self, joints: tuple[str, ...] | None) -> NDArray[np.intp]:
+        """Velocity indices of the named joints (``None``: the actuated joints, in order)."""
+        cols = self._joint_cols.get(joints)
+        if cols is None:
+            cols = self._joint_cols[joints] = joint_columns(self.assembly, joints)
+        return cols
+
+    # ------------------------------------------------------------------ frames (kinematics already computed)
+    def frame_jacobian(self, frame: int) -> Array:
+        """The ``LOCAL_WORLD_ALIGNED`` Jacobian of ``frame`` (also updates ``data.oMf[frame]``)."""
+        return pin.getFrameJacobian(self.model, self.data, frame, LWA)
+
+    def frame_acceleration(self, frame: int) -> Array:
+        """The classical acceleration ``[a; alpha]`` of ``frame`` at ``qdd = 0`` (world axes)."""
+        return pin.getFrameClassicalAcceleration(self.model, self.data, frame, LWA).vector
+
+    def frame_velocity(self, frame: int) -> pin.Motion:
+        """The twist of ``frame`` (world axes, at its origin)."""
+        return pin.getFrameVelocity(self.model, self.data, frame, LWA)
+
+    def frame_placement(self, frame: int) -> pin.SE3:
+        """``oMf`` of ``frame`` at this step."""
+        return pin.updateFramePlacement(self.model, self.data, frame)

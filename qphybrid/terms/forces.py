@@ -1,0 +1,102 @@
+r"""Force terms of the per-step QP: surface-force targets, internal-wrench targets, load sharing.
+
+- :class:`SurfaceForce`: ``lam_s = lam*`` (hard) or ``w |lam_s - lam*|^2``: the normal forces the
+  law commands on the rigid surfaces (seed Part II eq 31, Part III eq 44).
+- :class:`InternalForce`: ``w |P_W F_s - P_W f*|^2``, the commanded internal wrench ``S f_cl*``
+  (seed Part III eq 28) in the load-sharing metric's sense.
+- :class:`WrenchMetric`: ``w_ls (F_s - f*)^T W (F_s - f*)``, the load-sharing metric on the grasp
+  wrenches (``"pinv"``: ``W = I``; ``"inertia"``: ``W = M_v^-1``; ``"weighted"``); its constrained
+  minimizer is ``Q_W^+ F_o + f*`` (``docs/qp.md``, "Load sharing").
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+
+from formulations.errors import ShapeError
+from qphybrid._checks import _sized
+from qphybrid.terms.base import Shape, Term
+
+if TYPE_CHECKING:
+    from qphybrid.assembler import Writer
+    from qphybrid.command import Command
+    from qphybrid.context import StepContext
+    from qphybrid.qp import HybridQP
+
+Array = NDArray[np.float64]
+IntArray = NDArray[np.intp]
+
+__all__ = ["InternalForce", "SurfaceForce", "WrenchMetric"]
+
+
+class SurfaceForce(Term):
+    """The command's surface normal forces ``lam*``: equalities with ``lam_hard``, else a weighted cost."""
+
+    name = "surface_force"
+
+    def __init__(self, qp: HybridQP, hard: bool) -> None:
+        self.hard = hard
+        self.n = qp.n_surf
+        self.cols = qp.elim.lam.start + qp.surface_rows
+
+    def shape(self, qp: HybridQP, command: Command) -> Shape:
+        return Shape(eq=self.n if self.hard else 0)
+
+    def fill(self, w: Writer, ctx: StepContext, command: Command) -> None:
+        lam_t = command.lam
+        assert lam_t is not None  # the term exists only when the command has lam
+        if lam_t.shape[0] != self.n:
+            raise ShapeError(f"Command lam must have {self.n} entries (one per surface contact), got {lam_t.size}")
+        if self.hard:
+            w.eq_columns(self.cols, lam_t)
+        else:
+            w.cost_columns(self.cols, lam_t, command.lam_weight)
+
+
+class WrenchMetric(Term):
+    """``w_ls (F_s - f*)^T W (F_s - f*)`` on the grasp wrenches: a constant Hessian, a linear part per step."""
+
+    name = "load_sharing"
+
+    def __init__(self, qp: HybridQP, W: Array) -> None:
+        self.W = W
+        self.weight = qp.w_ls
+        self.rows = qp.grasp_rows
+
+    def shape(self, qp: HybridQP, command: Command) -> Shape:
+        return Shape()
+
+    def prepare(self, w: Writer) -> None:
+        w.base_cost_lam(2.0 * self.weight * self.W, self.rows)
+
+    def fill(self, w: Writer, ctx: StepContext, command: Command) -> None:
+        """The linear part recentres the metric on the step's internal target (set by :class:`InternalForce`)."""
+
+
+class InternalForce(Term):
+    """``w |P_W F_s - P_W f*|^2`` with ``P_W`` the metric's internal projector at this step."""
+
+    name = "internal_force_target"
+
+    def __init__(self, qp: HybridQP) -> None:
+        self.rows = qp.grasp_rows
+        self.n_g = qp.n_g
+        self.W_int = qp.W_int  # None: Moore-Penrose
+        self.W = qp.W  # the wrench metric's W (None for "torque")
+        self.w_ls = qp.w_ls
+
+    def shape(self, qp: HybridQP, command: Command) -> Shape:
+        return Shape()
+
+    def fill(self, w: Writer, ctx: StepContext, command: Command) -> None:
+        assert command.f_int is not None  # the term exists only when the command has f_int
+        P_int = ctx.internal_projector(self.W_int)
+        f_star = P_int @ _sized(command.f_int, self.n_g, "Command f_int (stacked grasp rows)")
+        wi = float(command.f_int_weight)
+        c = -2.0 * wi * (P_int.T @ f_star)
+        if self.W is not None:  # the load-sharing piece centred on f*: (F - f*)^T W (F - f*)
+            c -= 2.0 * self.w_ls * (self.W @ f_star)
+        w.cost_lam(2.0 * wi * (P_int.T @ P_int), c, self.rows)

@@ -1,0 +1,108 @@
+r"""Motion terms of the per-step QP: constraint consistency and the command's motion tasks.
+
+- :class:`ConstraintConsistency`: ``J_c qdd = -J_c' qd - k_d J_c qd - k_p Phi(q)``, the closure
+  constraints at the acceleration level (seed Part II eq 16, Part III eq 32) with optional
+  Baumgarte terms (``docs/qp.md``, "Baumgarte").
+- :class:`MotionTask`: one task of the :class:`~qphybrid.command.Command`,
+  ``J qdd + J' qd = xdd*``, as equalities (``hard``), as residual rows with a constant
+  weight (soft), or straight onto ``P``'s diagonal (a soft joint task on arm joints).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any, cast
+
+import numpy as np
+from numpy.typing import NDArray
+
+from formulations.errors import ShapeError
+from qphybrid.terms.base import Shape, Term
+
+if TYPE_CHECKING:
+    from qphybrid.assembler import Writer
+    from qphybrid.command import Command
+    from qphybrid.context import StepContext
+    from qphybrid.qp import HybridQP
+    from qphybrid.tasks import AccelerationTask, TaskRows
+
+Array = NDArray[np.float64]
+IntArray = NDArray[np.intp]
+
+__all__ = ["ConstraintConsistency", "MotionTask", "arm_columns", "task_kind"]
+
+
+class ConstraintConsistency(Term):
+    """``J_c qdd = -(J_c' qd + k_d J_c qd + k_p Phi)`` over every closure constraint."""
+
+    name = "constraints"
+
+    def __init__(self, kp: float = 0.0, kd: float = 0.0) -> None:
+        self.kp, self.kd = kp, kd
+
+    def shape(self, qp: HybridQP, command: Command) -> Shape:
+        return Shape(eq=qp.nc)
+
+    def fill(self, w: Writer, ctx: StepContext, command: Command) -> None:
+        rhs = np.negative(ctx.drift)
+        if self.kd:
+            rhs -= self.kd * (ctx.J @ ctx.v)
+        if self.kp:
+            rhs -= self.kp * ctx.phi
+        w.eq_qdd(ctx.J, rhs)
+
+
+def arm_columns(cols: IntArray, n_arm: int) -> bool:
+    """``cols`` are distinct arm joints (indices below ``n_arm``): a joint task the QP puts on ``z`` directly."""
+    return bool(cols.size and int(cols.max()) < n_arm and np.unique(cols).size == cols.size)
+
+
+def task_kind(rows: TaskRows, task: AccelerationTask, n_arm: int, nv: int) -> tuple[str, int]:
+    """How a task's rows enter the QP: ``("diag"|"hard", k)`` for joint rows on arm joints, else
+    ``("soft"|"hard", k)`` (``"-obj"`` appended when its Jacobian has object columns only)."""
+    k = rows.b.size
+    if rows.J is None:
+        if arm_columns(cast(IntArray, rows.columns), n_arm):
+            return ("hard-cols", k) if task.hard else ("diag", 0)
+        return ("hard", k) if task.hard else ("soft", k)
+    if rows.J.shape != (k, nv):
+        raise ShapeError(f"{type(task).__name__} returned J of shape {rows.J.shape}, expected ({k}, {nv})")
+    obj = "-obj" if rows.object_only else ""
+    return ("hard" + obj, k) if task.hard else ("soft" + obj, k)
+
+
+class MotionTask(Term):
+    """Task ``index`` of the command (its rows evaluated this step by :class:`~qphybrid.qp.HybridQP`)."""
+
+    name = "task"
+
+    def __init__(self, index: int, kind: tuple[str, int], step_rows: list[Any], reduced: bool) -> None:
+        self.index = index
+        self.kind, self.k = kind
+        self.step_rows = step_rows  # the QP's list of (TaskRows, task) of this step
+        self.object_only = reduced and self.kind.endswith("-obj")
+
+    def shape(self, qp: HybridQP, command: Command) -> Shape:
+        if self.kind == "diag":
+            return Shape()
+        if self.kind.startswith("soft"):
+            return Shape(eq=self.k, residual=self.k)
+        return Shape(eq=self.k)
+
+    def fill(self, w: Writer, ctx: StepContext, command: Command) -> None:
+        rows, task = self.step_rows[self.index]
+        kind = self.kind
+        if kind == "diag":
+            w.cost_columns(cast(IntArray, rows.columns), rows.b, task.weight)
+            return
+        if kind == "hard-cols":
+            w.eq_columns(cast(IntArray, rows.columns), rows.b)
+            return
+        L = rows.J
+        if L is None:  # joint rows that are not all arm joints: I[columns]
+            cols = cast(IntArray, rows.columns)
+            L = np.zeros((cols.size, ctx.nv))
+            L[np.arange(cols.size), cols] = 1.0
+        if kind.startswith("soft"):
+            w.cost_qdd_rows(L, rows.b, task.weight, object_only=self.object_only)
+        else:
+            w.eq_qdd(L, rows.b, object_only=self.object_only)

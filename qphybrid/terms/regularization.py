@@ -1,0 +1,123 @@
+r"""What makes the per-step QP's objective definite without moving its solution (``docs/qp.md``, "Regularization").
+
+The objective is only positive semi-definite: nothing fixes the self-motion of a redundant arm,
+and nothing but the equalities fixes some multipliers.  :class:`Regularization`, the last term,
+adds two pieces that leave the minimizer where it is:
+
+1. ``eps |N_i^T qdd_i|^2`` for each arm ``i``, ``N_i`` spanning the null space of the arm's rows
+   of ``J_c`` stacked with its columns of every motion task: directions that change neither a
+   constraint nor a task, along which the objective and the constraints are constant.  It picks
+   the minimizer with ``N^T qdd = 0`` (no self-motion).  Not needed when a torque term (a target,
+   or the ``"torque"`` metric) or joint tasks on every arm joint fix everything; likewise
+   ``eps |lam_k|^2`` only for surface contacts on an arm when no ``lam*`` fixes them.
+2. ``rho |A z - b|^2`` over the equalities (an augmented-Lagrangian term): zero, with zero
+   gradient, on the feasible set, and definite along every direction the equalities fix.  Left
+   out when ``P`` is definite without it, which keeps ``P`` constant for DAQP.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, cast
+
+import numpy as np
+from numpy.typing import NDArray
+
+from qphybrid.terms.base import Shape, Term
+from qphybrid.terms.motion import arm_columns
+
+if TYPE_CHECKING:
+    from qphybrid.assembler import Writer
+    from qphybrid.command import Command
+    from qphybrid.context import StepContext
+    from qphybrid.qp import HybridQP
+
+Array = NDArray[np.float64]
+IntArray = NDArray[np.intp]
+
+__all__ = ["Regularization"]
+
+
+class Regularization(Term):
+    """The null-space and augmented-Lagrangian terms (module docstring); always the last term."""
+
+    name = "regularization"
+
+    def __init__(self, qp: HybridQP) -> None:
+        self.qp = qp
+        self.covered = np.zeros(qp.na, dtype=bool)
+
+    def shape(self, qp: HybridQP, command: Command) -> Shape:
+        return Shape()
+
+    def fill(self, w: Writer, ctx: StepContext, command: Command) -> None:
+        qp = self.qp
+        weights = qp.weights
+        covered = self.covered
+        covered[:] = False
+        all_joints = False  # a joint task with a positive weight on every arm joint (the usual posture task)
+        zero_weight = False
+        dense: list[Array] = []
+        for rows, task in qp._step_rows:
+            wt = task.weight
+            if rows.J is None and arm_columns(cast(IntArray, rows.columns), qp.na):
+                cols = cast(IntArray, rows.columns)
+                if task.hard:
+                    covered[cols] = True
+                elif isinstance(wt, np.ndarray):
+                    covered[cols[wt > 0]] = True
+                elif wt > 0:
+                    if cols.size == qp.na and w.layout.arm_block(cols):
+                        all_joints = True
+                    else:
+                        covered[cols] = True
+                continue
+            if rows.J is not None:
+                dense.append(rows.J)
+            if not task.hard and not (np.all(wt > 0) if isinstance(wt, np.ndarray) else wt > 0):
+                zero_weight = True
+        lam_soft = False
+        if command.lam is not None and not command.lam_hard:
+            wl = command.lam_weight
+            lam_soft = bool((wl > 0).all()) if isinstance(wl, np.ndarray) else wl > 0
+        torque_term = command.tau is not None or qp.torque_scale is not None
+        joints_covered = all_joints or bool(covered.all())
+        eps = weights.regularization
+        if eps > 0 and not (torque_term or joints_covered):
+            self._null_space(w.P, ctx.J, dense, eps)
+            if qp.arm_surface.size and command.lam is None:
+                idx = qp.elim.lam.start + qp.surface_rows[qp.arm_surface]
+                w.P[idx, idx] += 2.0 * eps
+        rho = weights.augmented
+        lay = w.layout
+        definite = (
+            qp.elim.reduced
+            and joints_covered
+            and not zero_weight
+            and (qp.n_g == 0 or qp.W is not None)
+            and (qp.n_surf == 0 or lam_soft)
+        )
+        if rho > 0 and lay.A.shape[0] and not definite:
+            A, b = lay.A, lay.b
+            w.P += (2.0 * rho) * (A.T @ A)
+            w.q -= (2.0 * rho) * (A.T @ b)
+
+    def _null_space(self, P: Array, J: Array, dense: list[Array], eps: float) -> None:
+        """``2 eps N_i N_i^T`` on each arm's free joints (``covered`` joints are left out)."""
+        covered = self.covered
+        for cols in self.qp.arm_cols:
+            free = ~covered[cols]
+            n_free = int(np.count_nonzero(free))
+            if n_free == 0:
+                continue
+            T = np.vstack([J[:, cols]] + [L[:, cols] for L in dense])[:, free]
+            T = T[np.any(T != 0.0, axis=1)]
+            if T.shape[0] == 0:
+                N = np.eye(n_free)
+            else:
+                _, s, Vt = np.linalg.svd(T, full_matrices=True)
+                rank = int(np.count_nonzero(s > 1e-9 * s[0]))
+                if rank >= n_free:
+                    continue
+                N = Vt[rank:].T
+            idx = np.arange(cols.start, cols.stop)[free]
+            P[np.ix_(idx, idx)] += 2.0 * eps * (N @ N.T)
