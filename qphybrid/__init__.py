@@ -47,32 +47,32 @@ __all__ = [
     "posture_task",
 ]
 
-# The controller: every law realized through the per-step QP (qphybrid.controller, qphybrid.realization).
-from qphybrid.controller import (
-    Fallback,
-    Forces,
-    History,
-    HybridController,
-    Measurement,
-    Posture,
-    StepRecord,
-)
-from qphybrid.realization import (
+# The controller: every law realized through the per-step QP (qphybrid.controller, qphybrid.laws).
+from qphybrid.context import StepContext
+from qphybrid.controller import HybridController
+from qphybrid.inputs import Fallback, Forces, Measurement, Posture
+from qphybrid.laws import (
     AccelerationSignals,
     CooperativeAccelerationLaw,
+    Demand,
+    Law,
     SurfaceAccelerationLaw,
     SurfaceTangentTask,
 )
+from qphybrid.record import History, StepRecord
 
 __all__ += [
     "AccelerationSignals",
     "CooperativeAccelerationLaw",
+    "Demand",
     "Fallback",
     "Forces",
     "History",
     "HybridController",
+    "Law",
     "Measurement",
     "Posture",
+    "StepContext",
     "StepRecord",
     "SurfaceAccelerationLaw",
     "SurfaceTangentTask",

@@ -26,9 +26,10 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
+from formulations._checks import as_vector
 from formulations.assembly import Assembly
 from formulations.constraint_kernel import LWA, ConstraintKernel
-from formulations.errors import UnknownNameError
+from formulations.errors import ParameterError, ShapeError, UnknownNameError
 from formulations.grasp import grasp_matrix
 
 Array = NDArray[np.float64]
@@ -82,6 +83,8 @@ class StepContext:
         self.surface_forces: Mapping[str, float] | Any = None
         self.grasp_wrenches: Mapping[str, Any] | Any = None
         self.step = 0
+        #: the metric ``W`` in which laws measure internal forces (None: Moore-Penrose); set by the controller
+        self.internal_metric: Array | None = None
         self.grasp_kinds = tuple(b.kind for b in assembly.constraint_blocks if b.kind != "surface")
         #: the object is a root body of the model (its frames' Jacobians have no arm columns)
         oj = assembly.object_joint
@@ -150,6 +153,34 @@ class StepContext:
         if value is None:
             value = self._cache[key] = make()
         return value
+
+    # ------------------------------------------------------------------ the measured forces
+    def surface_force(self, k: int, who: str) -> float:
+        """The measured normal force of surface contact ``k`` [N] (``who`` names the law asking)."""
+        name = f"contact{k}"
+        sf = self.surface_forces
+        if sf is None:
+            raise ParameterError(
+                f"{who} needs the measured normal force of {name!r}: pass "
+                f"forces=Forces(surface_forces={{{name!r}: f}}) (or the plant), or a Measurement with surface_forces"
+            )
+        if isinstance(sf, Mapping):
+            if name not in sf:
+                raise UnknownNameError("surface contact in the measured forces", name, list(sf))
+            return float(sf[name])
+        arr = np.atleast_1d(np.asarray(sf, dtype=float))
+        if arr.ndim != 1 or arr.size <= k:
+            raise ShapeError(f"surface_forces must have an entry for contact {k}, got shape {arr.shape}")
+        return float(as_vector(arr, None, "surface_forces")[k])
+
+    def measured_wrenches(self, who: str) -> Mapping[str, Any] | Any:
+        """The measured grasp wrenches (a mapping arm -> wrench, or the stack in arm order)."""
+        if self.grasp_wrenches is None:
+            raise ParameterError(
+                f"{who} needs the measured grasp wrenches: pass forces=Forces(grasp_wrenches={{arm: wrench}}) "
+                "(or the plant), or a Measurement with grasp_wrenches"
+            )
+        return self.grasp_wrenches
 
     # ------------------------------------------------------------------ name lookups (cached)
     def frame_id(self, name: str) -> int:

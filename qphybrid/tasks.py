@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -68,6 +68,10 @@ class AccelerationTask(ABC):
     @abstractmethod
     def evaluate(self, ctx: TaskContext) -> TaskRows:
         """The task's rows at the state of ``ctx``."""
+
+    def soft(self, weight: float | Array) -> AccelerationTask:
+        """The same task as a weighted cost (``hard=False``) with ``weight``."""
+        return replace(self, weight=weight, hard=False)  # type: ignore[type-var]
 
     @staticmethod
     def _select(rows: IntArray | Array | None, J6: Array, err: Array) -> tuple[Array, Array]:

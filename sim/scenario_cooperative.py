@@ -5,7 +5,7 @@ box's bottom centre slides along a rest-to-rest quintic on the table while the a
 with ``lambda_d`` and squeeze it with ``squeeze`` newtons (the internal wrench ``F_int_d``: equal and
 opposite forces along the grasp line), under torque limits that bind while the box accelerates.
 
-- ``computed_torque`` (default): 7-DoF arms, :class:`~qphybrid.realization.CooperativeAccelerationLaw`
+- ``computed_torque`` (default): 7-DoF arms, :class:`~qphybrid.laws.CooperativeAccelerationLaw`
   (eq 41 at the acceleration level, eqs 43-44) through :class:`~qphybrid.HybridController`: a hard
   object tangent task, the hard table force, the internal wrench ``S f_cl*``, the load-sharing metric
   for the rest, a null-space posture; when a limit makes the hard targets infeasible the QP solves
@@ -63,8 +63,7 @@ def _box_start(asm: Any, q: Array) -> tuple[Array, Array]:
 def _build(law: str, solver: str, load_sharing: str) -> tuple[Any, Any, Array, int]:
     """``(controller, true assembly, q0, ndof)`` of one law."""
     from qphybrid import CooperativeAccelerationLaw, HybridController
-    from qphybrid.laws import ConstantOrientation, CooperativeRobustAdaptive, PolynomialTrajectory
-    from qphybrid.realization import GraspGeometry
+    from qphybrid.laws import ConstantOrientation, CooperativeRobustAdaptive, GraspGeometry, PolynomialTrajectory
     from sim.scenes import two_arms_box_on_table, two_arms_box_q
 
     ndof = 7 if law == "computed_torque" else 6

@@ -43,6 +43,7 @@ from qphybrid.laws import (
     CooperativeComputedTorque,
     CooperativeRobustAdaptive,
     Cosine,
+    GraspGeometry,
     HybridComputedTorque,
     InternalForceError,
     NominalLaw,
@@ -53,7 +54,6 @@ from qphybrid.laws import (
     SaturationLaw,
 )
 from qphybrid.load_sharing import internal_projector
-from qphybrid.realization import GraspGeometry
 from sim.plant import Plant
 from sim.scenes import planar_two_link_on_wall, two_arms_box_on_table, two_arms_box_q, wall_q
 from tests.test_laws_part2 import spatial_on_table, wall

@@ -14,9 +14,17 @@
 - :mod:`qphybrid.laws.cooperative`: Part III's computed torque (eq 41) and
   robust adaptive law (eqs 45-49), torque level, ``T_s = J_c^T T_cs``.
 
-Every law is built from its gains, the nominal Pinocchio model (``Theta_0``)
-and a trajectory, and offers ``torque(t, q, qd) -> tau``, ``step(t, q, qd) ->
-LawSignals``, ``signals()`` and ``reset()``.
+- :mod:`qphybrid.laws.acceleration`: the acceleration-level forms of the
+  computed-torque laws (Part II eqs 29-32, Part III eq 41), for redundant arms.
+- :mod:`qphybrid.laws.targets`: the one core of each computed-torque law (its
+  motion and force targets), shared by its torque- and acceleration-level forms.
+- :mod:`qphybrid.laws.base`: the one interface, ``Law.update(t, measurement,
+  realization) -> Demand``, through which :class:`~qphybrid.HybridController`
+  realizes every law.
+
+Every law is built from its gains, the nominal model (``Theta_0``) and a
+trajectory; besides ``update`` it offers its own ``step(...)`` (the closed form
+and its signal record), ``signals()`` and ``reset()``.
 
 :data:`SEED_PART1` holds the numbers of the seed's two-link example
 (section 5, dissertation lines 759-832) with the interpretations documented
@@ -27,6 +35,8 @@ from __future__ import annotations
 
 from types import MappingProxyType
 
+from qphybrid.laws.acceleration import AccelerationSignals, CooperativeAccelerationLaw, SurfaceAccelerationLaw
+from qphybrid.laws.base import REALIZATIONS, Demand, Law, SoftWeights
 from qphybrid.laws.constraint_space import (
     AdaptiveHybridImpedance,
     GainConditionWarning,
@@ -45,6 +55,7 @@ from qphybrid.laws.cooperative import (
     internal_force_coordinates,
     stack_grasp_wrenches,
 )
+from qphybrid.laws.grasp_geometry import GraspGeometry, internal_force_basis, stack_wrenches
 from qphybrid.laws.joint_space import (
     JointSpaceController,
     JointSpaceLaw,
@@ -65,6 +76,8 @@ from qphybrid.laws.robust import (
     SaturationLaw,
     required_k_u,
 )
+from qphybrid.laws.tangent import SURFACE_TASKS, SurfaceTangentTask, TaskLayout, desired_tangent_acceleration
+from qphybrid.laws.targets import ForceMotionTargets, Targets
 from qphybrid.laws.tasks import (
     AxisRotation,
     ConstantOrientation,
@@ -111,7 +124,10 @@ SEED_PART1 = MappingProxyType(
 )
 
 __all__ = [
+    "REALIZATIONS",
     "SEED_PART1",
+    "SURFACE_TASKS",
+    "AccelerationSignals",
     "AdaptiveBoundLaw",
     "AdaptiveHybridImpedance",
     "AdaptiveState",
@@ -119,18 +135,23 @@ __all__ = [
     "CallableTrajectory",
     "ConstantOrientation",
     "ContinuousVSLaw",
+    "CooperativeAccelerationLaw",
     "CooperativeComputedTorque",
     "CooperativeRegressor",
     "CooperativeRobustAdaptive",
     "CooperativeSignals",
     "Cosine",
+    "Demand",
+    "ForceMotionTargets",
     "GainConditionWarning",
+    "GraspGeometry",
     "HybridComputedTorque",
     "HybridSignals",
     "InternalForceError",
     "JointSpaceController",
     "JointSpaceLaw",
     "KnownBounds",
+    "Law",
     "LawSignals",
     "NominalLaw",
     "NominalTerms",
@@ -145,13 +166,21 @@ __all__ = [
     "PrecomputedNominal",
     "RobustAdaptiveHybrid",
     "SaturationLaw",
+    "SoftWeights",
     "Spline",
+    "SurfaceAccelerationLaw",
+    "SurfaceTangentTask",
     "TangentTask",
+    "Targets",
+    "TaskLayout",
     "TimeGrid",
     "Trajectory",
     "TrajectoryPoint",
     "constraint_space_regressor",
+    "desired_tangent_acceleration",
+    "internal_force_basis",
     "internal_force_coordinates",
     "required_k_u",
     "stack_grasp_wrenches",
+    "stack_wrenches",
 ]

@@ -96,9 +96,9 @@ from __future__ import annotations
 
 import math
 import warnings
-from abc import ABC, abstractmethod
+from abc import abstractmethod
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import ClassVar, NamedTuple, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -108,6 +108,10 @@ from formulations.assembly import Assembly
 from formulations.constraint_space import ConstraintSpaceTerms, SingleArmConstraintSpace
 from formulations.errors import NonFiniteError, ParameterError
 from formulations.regressor import SlotineLiRegressor, parameters
+from qphybrid.context import StepContext
+from qphybrid.laws.base import Demand, Law, check_same_model
+from qphybrid.laws.tangent import SurfaceTangentTask, TaskLayout, exact_surface
+from qphybrid.laws.targets import ForceMotionTargets, Targets
 from qphybrid.laws.tasks import (
     DesiredVector,
     OrientationTrajectory,
@@ -233,7 +237,7 @@ class ParameterAdaptation:
         return theta - dt * (self.Gamma_inv @ (drive + self.sigma(theta) * theta))
 
 
-class _HybridLaw(ABC):
+class _HybridLaw(Law):
     """The common frame of the Part II laws: model, task, state validation and the signal record."""
 
     def __init__(
@@ -251,6 +255,7 @@ class _HybridLaw(ABC):
             )
         self.assembly = assembly
         self.space = SingleArmConstraintSpace(assembly, contact)
+        self.contact = contact
         self.data = assembly.create_data()
         self.n = self.space.n
         n_pos, angular = _TASK_LAYOUT[self.n]
@@ -294,6 +299,22 @@ class _HybridLaw(ABC):
     def reset(self) -> None:
         """Forget the last record and restore the initial internal states."""
         self._last = None
+
+    # ------------------------------------------------------------------ the one law interface
+    def check(self, assembly: Assembly) -> None:
+        check_same_model(self.assembly, assembly, type(self).__name__)
+
+    def update(self, t: float, m: StepContext, realization: str) -> Demand:
+        """The law's torque ``T = J_w^T F`` at the measured state and normal force (the torque realization)."""
+        rec = self.step(t, m.q, m.v, m.surface_force(self.contact, type(self).__name__))
+        return Demand(
+            rec,
+            tau=rec.tau,
+            error=rec.e_t,
+            sliding=rec.sliding,
+            estimate=rec.theta_hat,
+            force_error=np.array([rec.e_force]),
+        )
 
 
 class HybridComputedTorque(_HybridLaw):
@@ -341,26 +362,27 @@ class HybridComputedTorque(_HybridLaw):
     ) -> None:
         super().__init__(assembly, x_td, contact=contact, orientation=orientation)
         self.lambda_d = DesiredVector(lambda_d, 1, "lambda_d")
-        self.k_p = diagonal_gain(k_p, self.n - 1, "k_p")
-        self.k_v = diagonal_gain(k_v, self.n - 1, "k_v")
-        self.k_f = diagonal_gain(k_f, 1, "k_f")
-        e0 = _scalar_force(e_Lambda0, "e_Lambda0")
-        self.states = SampledStates(type(self).__name__, {"e_Lambda": np.array([e0])})
+        e0 = np.array([_scalar_force(e_Lambda0, "e_Lambda0")])
+        self.targets = ForceMotionTargets(type(self).__name__, self.n - 1, 1, k_p=k_p, k_v=k_v, k_f=k_f, e0=e0)
+        self.k_p, self.k_v, self.k_f = self.targets.k_p, self.targets.k_v, self.targets.k_f
+        self.states = self.targets.states
+        surface = assembly.contacts[contact].surface
+        n_pos, angular = _TASK_LAYOUT[self.n]
+        self.layout = TaskLayout(n_pos, angular, self.n in (2, 3))
+        self.surface = surface
+        self._targets: Targets | None = None
 
     def reset(self) -> None:
         """Forget the last record; ``e_Lambda`` back to ``e_Lambda0``."""
         super().reset()
-        self.states.reset()
+        self.targets.reset()
 
     def _evaluate(self, t: float, q: ArrayLike, v: ArrayLike, force: float) -> HybridSignals:
         terms, err = self._measure(t, q, v)
-        lam_d = float(self.lambda_d(t)[0])
-        e_lam = force - lam_d
-        dt, st = self.states.base(t)
-        e_Lambda = st["e_Lambda"] + (0.0 if dt is None else dt * e_lam)
-        self.states.accept(t, {"e_Lambda": e_Lambda})
-        acc = self.E_t @ (err.xdd_td - self.k_v * err.ed_t - self.k_p * err.e_t)
-        F = terms.M_w @ acc + terms.C_w @ terms.xd_w + terms.G_w + self.E_f @ (np.array([lam_d]) - self.k_f * e_Lambda)
+        lam_d = self.lambda_d(t)
+        tg = self.targets(t, err, np.array([force]), lam_d)  # eqs 30b-32, shared with SurfaceAccelerationLaw
+        self._targets = tg
+        F = terms.M_w @ (self.E_t @ tg.xdd_t) + terms.C_w @ terms.xd_w + terms.G_w + self.E_f @ tg.force_star
         return HybridSignals(
             t=t,
             x_t=err.x_t,
@@ -368,12 +390,44 @@ class HybridComputedTorque(_HybridLaw):
             e_t=err.e_t,
             ed_t=err.ed_t,
             force=force,
-            force_d=lam_d,
-            e_force=e_lam,
-            e_force_integral=float(e_Lambda[0]),
+            force_d=float(lam_d[0]),
+            e_force=float(tg.e_force[0]),
+            e_force_integral=float(tg.e_integral[0]),
             F=F,
             tau=terms.to_joint_space(F),
         )
+
+    # ------------------------------------------------------------------ the one law interface
+    realizations: ClassVar[tuple[str, ...]] = ("acceleration", "torque")
+
+    def realization(self, assembly: Assembly, asked: str = "auto") -> tuple[str, str]:
+        """Accelerations and forces (eqs 35-36) when the QP has this law's contact as its only rigid row."""
+        self.check(assembly)
+        if asked == "torque":
+            return "torque", "the closed form T = J_w^T F as the torque target (asked for)"
+        exact, rigid = exact_surface(assembly, self.contact)
+        if exact:
+            return "acceleration", "Part II eqs 35-36: tangent acceleration and normal force"
+        reason = (
+            f"the QP has no constraint row for contact{self.contact} (an elastic surface, or other rigid contacts "
+            f"{rigid}): no force variable to hold at lambda*"
+        )
+        if asked == "acceleration":
+            raise ParameterError(f"{type(self).__name__} cannot be realized as accelerations and forces: {reason}")
+        return "torque", reason
+
+    def constrained_rows(self) -> int:
+        return self.layout.dim + 1
+
+    def update(self, t: float, m: StepContext, realization: str) -> Demand:
+        """Eq 31's torque; for the acceleration realization also the hard tangent task and ``lambda*`` (eqs 35-36)."""
+        d = super().update(t, m, realization)
+        if realization != "acceleration":
+            return d
+        tg = cast(Targets, self._targets)
+        frame = f"contact{self.contact}"
+        task = SurfaceTangentTask(frame, self.surface, self.layout, tg.xdd_t, hard=True)
+        return d._replace(tasks=(task,), lam=tg.force_star, xdd_t=tg.xdd_t)
 
 
 class _AdaptiveHybridLaw(_HybridLaw):
@@ -483,6 +537,13 @@ class RobustAdaptiveHybrid(_AdaptiveHybridLaw):
                 "measurement the normal loop is lambda_k = (1 - k_f) lambda_(k-1) + ..., stable only for 0 < k_f < 2"
             ) from exc
 
+    def reason(self, realization: str) -> str:
+        return (
+            "the robust adaptive law (Part II eqs 37-43) is F = R_r Theta_hat - k x_ws + E_f (...): an "
+            "acceleration target would need M_w^-1 of a model (J_w^-1 and the nominal Theta_0 the law does "
+            "not trust); the closed-form torque is the QP's target tau*"
+        )
+
     def ultimate_bound(self, d: float) -> tuple[float, float]:
         """Theorem 2's ball for ``d >= sup |J_w^-T T_u|``: ``(d / rho_min(k), d / (rho_min(k) min k_a))``.
 
@@ -577,6 +638,13 @@ class AdaptiveHybridImpedance(_AdaptiveHybridLaw):
         self.k_b = positive(k_b, "k_b")
         self.k_f = positive(k_f, "k_f")
         self._warned = False
+
+    def reason(self, realization: str) -> str:
+        return (
+            "the impedance law (Part II eqs 53-59) regulates the force of an elastic environment (eq 18), "
+            "which is not a constraint of the QP (no force variable), and adapts Theta_hat as the robust "
+            "adaptive law; the closed-form torque is the QP's target tau*"
+        )
 
     def _check_gain_condition(self, M_w: Matrix) -> None:
         if self._warned:

@@ -86,9 +86,9 @@ Choices where the seed leaves room (dissertation line numbers in brackets):
 
 from __future__ import annotations
 
-from abc import ABC, abstractmethod
+from abc import abstractmethod
 from collections.abc import Callable, Mapping
-from typing import NamedTuple
+from typing import Any, ClassVar, NamedTuple, cast
 
 import numpy as np
 import pinocchio as pin
@@ -101,7 +101,12 @@ from formulations.errors import NonFiniteError, ParameterError, ShapeError, Unkn
 from formulations.grasp import grasp_matrix
 from formulations.regressor import N_BODY_PARAMETERS, SlotineLiRegressor, parameters
 from formulations.spatial import skew
+from qphybrid.context import StepContext
+from qphybrid.laws.base import Demand, Law, check_same_model
 from qphybrid.laws.constraint_space import ParameterAdaptation, constraint_space_regressor
+from qphybrid.laws.grasp_geometry import GraspGeometry, measured_wrenches
+from qphybrid.laws.tangent import SurfaceTangentTask, TaskLayout
+from qphybrid.laws.targets import ForceMotionTargets, Targets
 from qphybrid.laws.tasks import (
     DesiredVector,
     OrientationTrajectory,
@@ -114,6 +119,7 @@ from qphybrid.laws.tasks import (
     spd_gain,
 )
 from qphybrid.laws.trajectory import Trajectory
+from qphybrid.tasks import AccelerationTask, ObjectAccelerationTask
 
 __all__ = [
     "CooperativeComputedTorque",
@@ -299,7 +305,7 @@ class CooperativeSignals(NamedTuple):
     sigma: float | None = None
 
 
-class _CooperativeLaw(ABC):
+class _CooperativeLaw(Law):
     """Model, task, desired forces, measurement and signal record shared by the Part III laws."""
 
     def __init__(
@@ -450,6 +456,22 @@ class _CooperativeLaw(ABC):
         """Forget the last record and restore the initial internal states."""
         self._last = None
 
+    # ------------------------------------------------------------------ the one law interface
+    def check(self, assembly: Assembly) -> None:
+        check_same_model(self.assembly, assembly, type(self).__name__)
+
+    def _measured(self, m: StepContext) -> tuple[Any, Vector | None]:
+        who = type(self).__name__
+        return m.measured_wrenches(who), np.array([m.surface_force(0, who)]) if self.m else None
+
+    def _demand(self, rec: CooperativeSignals) -> Demand:
+        return Demand(rec, tau=rec.tau, error=rec.e_t, sliding=rec.sliding, estimate=rec.theta_hat, force_error=rec.e_f)
+
+    def update(self, t: float, m: StepContext, realization: str) -> Demand:
+        """The law's torque ``T_s = J_c^T T_cs`` at the measured state and forces (the torque realization)."""
+        F_s, lam = self._measured(m)
+        return self._demand(self.step(t, m.q, m.v, F_s, lam))
+
 
 class CooperativeComputedTorque(_CooperativeLaw):
     """The modified computed torque of Part III eq 41 (Theorem 1: exact model, ``T_uc = 0``).
@@ -505,25 +527,26 @@ class CooperativeComputedTorque(_CooperativeLaw):
             reference_q=reference_q,
             e_F0=e_F0,
         )
-        self.k_p = diagonal_gain(k_p, self.n_t, "k_p")
-        self.k_v = diagonal_gain(k_v, self.n_t, "k_v")
-        self.states = SampledStates(type(self).__name__, {"e_F": self._e_F0})
+        self.targets = ForceMotionTargets(
+            type(self).__name__, self.n_t, self.l, k_p=k_p, k_v=k_v, k_f=self.k_f, e0=self._e_F0
+        )
+        self.k_p, self.k_v = self.targets.k_p, self.targets.k_v
+        self.states = self.targets.states
+        self._targets: tuple[Targets, Matrix] | None = None
+        self._geometry: GraspGeometry | None = None
 
     def reset(self) -> None:
         """Forget the last record; ``e_F`` back to ``e_F0``."""
         super().reset()
-        self.states.reset()
+        self.targets.reset()
 
     def _evaluate(self, t: float, q: Vector, v: Vector, F_s: Vector, lam: Vector) -> CooperativeSignals:
         terms, err = self._measure(t, q, v)
         F_cl_d, internal = self._desired_forces(t, terms)
         F_cl = self._measured_forces(terms, F_s, lam)
-        e_f = F_cl - F_cl_d
-        dt, st = self.states.base(t)
-        e_F = st["e_F"] + (0.0 if dt is None else dt * e_f)
-        self.states.accept(t, {"e_F": e_F})
-        acc = self.E_t @ (err.xdd_td - self.k_v * err.ed_t - self.k_p * err.e_t)
-        T_cs = terms.M_c @ acc + terms.C_c @ terms.xd_c + terms.G_c + self.E_f @ (F_cl_d - self.k_f * e_F)
+        tg = self.targets(t, err, F_cl, F_cl_d)  # eqs 43-44, shared with CooperativeAccelerationLaw
+        self._targets = (tg, terms.S)
+        T_cs = terms.M_c @ (self.E_t @ tg.xdd_t) + terms.C_c @ terms.xd_c + terms.G_c + self.E_f @ tg.force_star
         return CooperativeSignals(
             t=t,
             x_t=err.x_t,
@@ -531,12 +554,54 @@ class CooperativeComputedTorque(_CooperativeLaw):
             ed_t=err.ed_t,
             F_cl=F_cl,
             F_cl_d=F_cl_d,
-            e_f=e_f,
-            e_F=e_F,
+            e_f=tg.e_force,
+            e_F=tg.e_integral,
             internal_wrench_d=internal,
             T_cs=T_cs,
             tau=terms.to_joint_space(T_cs),
         )
+
+    # ------------------------------------------------------------------ the one law interface
+    realizations: ClassVar[tuple[str, ...]] = ("acceleration", "torque")
+
+    def realization(self, assembly: Assembly, asked: str = "auto") -> tuple[str, str]:
+        """Accelerations and forces (eqs 43-44) when the grasps have an explicit internal-force basis."""
+        self.check(assembly)
+        if asked == "torque":
+            return "torque", "the closed form T_s = J_c^T T_cs as the torque target (asked for)"
+        try:
+            self._geometry = GraspGeometry(assembly)
+        except ParameterError as exc:
+            reason = f"no explicit internal-force basis for these grasps ({exc})"
+            if asked == "acceleration":
+                raise ParameterError(
+                    f"{type(self).__name__} cannot be realized as accelerations and forces: {reason}"
+                ) from exc
+            return "torque", reason
+        return "acceleration", "Part III eqs 43-44: object tangent acceleration and F_cl*"
+
+    def constrained_rows(self) -> int:
+        return sum(self.space.d_g)
+
+    def update(self, t: float, m: StepContext, realization: str) -> Demand:
+        """Eq 41's torque; for the acceleration realization also the object task, ``lambda*`` and ``S f_cl*``."""
+        if realization != "acceleration":
+            return super().update(t, m, realization)
+        geo = self._geometry if self._geometry is not None else GraspGeometry(self.assembly)
+        self._geometry = geo
+        _, lam = self._measured(m)
+        d = self._demand(self.step(t, m.q, m.v, measured_wrenches(geo, m, type(self).__name__), lam))
+        tg, S = cast(tuple[Targets, Matrix], self._targets)
+        task: AccelerationTask
+        layout = TaskLayout(self.task.n_positions, self.task.angular, self.space.planar)
+        if self.m == 1:
+            assert self.space.surface is not None
+            task = SurfaceTangentTask("contact0", self.space.surface, layout, tg.xdd_t, hard=True)
+        else:
+            task = ObjectAccelerationTask(tg.xdd_t, hard=True)
+        f_int = (S @ tg.force_star[: self.m_c])[geo.to_qp]  # eq 28's S f_cl*, in the QP's grasp-row order
+        lam_star = tg.force_star[self.m_c :] if self.m else None
+        return d._replace(tasks=(task,), lam=lam_star, f_int=f_int, xdd_t=tg.xdd_t)
 
 
 class CooperativeRobustAdaptive(_CooperativeLaw):
@@ -602,6 +667,13 @@ class CooperativeRobustAdaptive(_CooperativeLaw):
         """Forget the last record; estimate and force integral back to their initial values."""
         super().reset()
         self.states.reset()
+
+    def reason(self, realization: str) -> str:
+        return (
+            "the robust adaptive law (Part III eqs 45-49) is T_cs = R_r Theta_hat - k x_cs + E_f (...): an "
+            "acceleration target would need M_c^-1 of a model (J_c^-1 and the nominal Theta_0); the closed-form "
+            "torque is the QP's target tau*"
+        )
 
     def ultimate_bound(self, d_m: float) -> tuple[float, float]:
         """Theorem 2's ball for ``d_m >= sup |J_c^-T T_us|``: ``(d_m / rho_min(k), d_m / (rho_min(k) min k_u))``.

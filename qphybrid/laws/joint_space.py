@@ -47,7 +47,7 @@ Decisions where the seed leaves room (each with its reason):
 from __future__ import annotations
 
 import math
-from abc import ABC, abstractmethod
+from abc import abstractmethod
 from typing import NamedTuple
 
 import numpy as np
@@ -55,8 +55,11 @@ import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from formulations._checks import as_vector, finite, positive
+from formulations.assembly import Assembly
 from formulations.dynamics import coriolis_matrix, gravity, mass_matrix
-from formulations.errors import NonFiniteError, ParameterError
+from formulations.errors import NonFiniteError, ParameterError, ShapeError
+from qphybrid.context import StepContext
+from qphybrid.laws.base import Demand, Law
 from qphybrid.laws.trajectory import Trajectory, TrajectoryPoint, require_trajectory
 
 __all__ = [
@@ -263,7 +266,7 @@ class PrecomputedNominal:
         return NominalTerms(e, ed, e_s, tau_ff - self.mu * (M0 @ ed + C0 @ e) - self.k_d * e_s)
 
 
-class JointSpaceController(ABC):
+class JointSpaceController(Law):
     """A joint-space torque law ``tau = law(t, q, qd)`` that keeps a record of its last evaluation.
 
     :meth:`step` validates the state (shapes ``(nv,)``, finite) and returns a
@@ -302,6 +305,30 @@ class JointSpaceController(ABC):
     def reset(self) -> None:
         """Forget the last record (and, for adaptive laws, restore the initial estimates)."""
         self._last = None
+
+    # ------------------------------------------------------------------ the one law interface
+    def check(self, assembly: Assembly) -> None:
+        """A Part I law needs an assembly of arms only, with as many joints as its model."""
+        who = type(self).__name__
+        if self.nv != assembly.n_actuated or assembly.nq != assembly.nv or assembly.nv != self.nv:
+            raise ShapeError(
+                f"law/assembly mismatch: {who} has nv={self.nv} joints but the controller's nominal_assembly has "
+                f"n_actuated={assembly.n_actuated} actuated joints (nq={assembly.nq}, nv={assembly.nv}); a Part I law "
+                "needs an assembly of arms only, with as many joints as its model"
+            )
+
+    def reason(self, realization: str) -> str:
+        return (
+            "seed Part I laws are joint torques (eq 2: T = T_nom + T_rob, the robust term bounds the torque "
+            "error of the uncertain model, eq 3): no task acceleration or force to state; the torque is the "
+            "QP's target tau*"
+        )
+
+    def update(self, t: float, m: StepContext, realization: str) -> Demand:
+        """The law's torque at the measured state: the QP's target ``tau*``."""
+        rec = self.step(t, m.q, m.v)
+        estimate = None if rec.a_hat is None or rec.b_hat is None else np.r_[rec.a_hat, rec.b_hat]
+        return Demand(rec, tau=rec.tau, error=rec.e, sliding=rec.e_s, estimate=estimate)
 
 
 class JointSpaceLaw(JointSpaceController):

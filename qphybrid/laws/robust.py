@@ -410,7 +410,7 @@ class AdaptiveBoundLaw(JointSpaceLaw):
         self.beta = _nonnegative(beta, "beta")
         if update not in ("trapezoid", "euler"):
             raise ParameterError(f"update must be 'trapezoid' or 'euler', got {update!r}")
-        self.update = update
+        self.scheme = update
         self._anchor: AdaptiveState | None = None
         self._current: AdaptiveState | None = None
 
@@ -431,14 +431,14 @@ class AdaptiveBoundLaw(JointSpaceLaw):
 
     def _advance(self, est: Vector, gamma: Vector, omega: float, old: Vector, new: Vector, dt: float) -> Vector:
         g = dt * gamma * omega
-        limit = 2.0 if self.update == "trapezoid" else 1.0
+        limit = 2.0 if self.scheme == "trapezoid" else 1.0
         if float(np.max(g)) > limit:
             raise ParameterError(
-                f"law 4's {self.update} step dt={dt} is too long for Gamma*omega={(gamma * omega).tolist()}: "
+                f"law 4's {self.scheme} step dt={dt} is too long for Gamma*omega={(gamma * omega).tolist()}: "
                 f"dt*gamma*omega = {float(np.max(g)):.4g} > {limit} would make the bound estimates negative; "
                 "call the law more often"
             )
-        if self.update == "euler":
+        if self.scheme == "euler":
             return est + dt * gamma * (old - omega * est)
         return (est + 0.5 * dt * gamma * (old - omega * est + new)) / (1.0 + 0.5 * g)
 

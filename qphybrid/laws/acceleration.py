@@ -1,0 +1,431 @@
+r"""The acceleration-level forms of the seed's computed-torque laws, for any arms (redundant too).
+
+:class:`SurfaceAccelerationLaw` (Part II eqs 29-32) and :class:`CooperativeAccelerationLaw`
+(Part III eq 41) give the modified computed torque at the acceleration/force level,
+
+    xdd_t* = xdd_td - k_v ed_t - k_p e_t,      F_cl* = F_cl,d - k_f e_F,
+
+which is what eqs 35-36 (Part II) and 43-44 (Part III) say the closed-form torque achieves in
+the exact model.  They share their targets with :class:`~qphybrid.laws.HybridComputedTorque`
+and :class:`~qphybrid.laws.CooperativeComputedTorque` (:mod:`qphybrid.laws.targets`) but compute
+no torque, so they accept redundant arms (7-DoF): the QP turns the targets into torques (the
+tasks plus a posture task, no ``J_c^-1``; ``docs/architecture.md``, "Redundancy").
+
+Conventions are those of the laws (:mod:`qphybrid.laws.constraint_space`,
+:mod:`qphybrid.laws.cooperative`): ``x_f`` penetration, normal forces positive when pressing,
+tangent coordinates the surface's ``phi_t``, angular errors ``log3(R R_d^T)``, the internal
+force ``f_cl`` in the coordinates of ``S``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from typing import Any, ClassVar, Literal, NamedTuple, cast
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import ArrayLike, NDArray
+
+from formulations._checks import as_vector
+from formulations.assembly import Assembly
+from formulations.cooperative import check_part3_assembly
+from formulations.errors import NonFiniteError, ParameterError, ShapeError, UnknownNameError
+from qphybrid.context import StepContext
+from qphybrid.laws.base import Demand, Law, check_same_model
+from qphybrid.laws.cooperative import internal_force_coordinates
+from qphybrid.laws.grasp_geometry import GraspGeometry, measured_wrenches, stack_wrenches
+from qphybrid.laws.tangent import SURFACE_TASKS, SurfaceTangentTask, TaskLayout, exact_surface, tangent_measurement
+from qphybrid.laws.targets import ForceMotionTargets, Targets
+from qphybrid.laws.tasks import DesiredVector, OrientationTrajectory, TangentErrors, TangentTask, check_time
+from qphybrid.laws.trajectory import Trajectory
+from qphybrid.tasks import AccelerationTask, ObjectAccelerationTask
+
+__all__ = ["AccelerationSignals", "CooperativeAccelerationLaw", "SurfaceAccelerationLaw"]
+
+Vector = NDArray[np.float64]
+Matrix = NDArray[np.float64]
+LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+Target = ArrayLike | Callable[[float], ArrayLike]
+
+
+class AccelerationSignals(NamedTuple):
+    """One evaluation of an acceleration-level law at time ``t``.
+
+    ``x_t, e_t, ed_t`` the tangent coordinates and errors (Part II eq 29, Part III section 3.1);
+    ``xdd_t_star`` the commanded tangent acceleration ``xdd_td - k_v ed_t - k_p e_t``;
+    ``force`` the measured force vector (Part II: ``[lambda]``; Part III: ``F_cl = [f_cl; lambda]``,
+    eq 33), ``force_d`` its target, ``e_force = force - force_d`` (eqs 30a, 41),
+    ``e_force_integral`` its integral (``e_Lambda`` eq 30b, ``e_F``), ``force_star`` the commanded
+    ``force_d - k_f e_force_integral`` (eqs 31, 41); ``internal_wrench_star = S f_cl*`` the commanded
+    internal wrenches in arm order (Part III; ``None`` for Part II); ``x_f`` the penetration (Part II).
+    """
+
+    t: float
+    x_t: Vector
+    e_t: Vector
+    ed_t: Vector
+    xdd_t_star: Vector
+    force: Vector
+    force_d: Vector
+    e_force: Vector
+    e_force_integral: Vector
+    force_star: Vector
+    internal_wrench_star: Vector | None = None
+    x_f: float | None = None
+
+
+def own_kinematics(m: StepContext, assembly: Assembly, data: pin.Data) -> pin.Data:
+    """The kinematics a law reads: the step's when ``m`` is of the law's own model, else computed on ``data``."""
+    if m.model is assembly.model:
+        return m.data
+    pin.forwardKinematics(assembly.model, data, m.q, m.v)
+    pin.updateFramePlacements(assembly.model, data)
+    return data
+
+
+class SurfaceAccelerationLaw(Law):
+    """Part II eqs 29-32 at the acceleration/force level, for any arm on a rigid surface (redundant too).
+
+    ``xdd_t* = xdd_td - k_v ed_t - k_p e_t`` and ``lambda* = lambda_d - k_f e_Lambda`` with
+    ``e_Lambda = int (lambda - lambda_d) dt`` (eq 30b): what :class:`~qphybrid.laws.HybridComputedTorque`'s
+    torque achieves in the exact model (eqs 35-36), from the same targets
+    (:class:`~qphybrid.laws.targets.ForceMotionTargets`).  The QP realizes both (plus the
+    constraint ``x_f'' = 0``); no ``J_w^-1`` is formed, so a 7-DoF arm is fine (the controller
+    adds a null-space posture task).
+
+    ``task`` names the tangent coordinates: ``"planar point"`` (the seed's two-link on the
+    wall, ``x_t = y``), ``"planar pose"`` (``[y, theta]``) or ``"spatial pose"`` (two surface
+    coordinates and the orientation, ``orientation=`` required); default by the number of
+    joints (2, 3, else spatial).  Gains, ``lambda_d``, ``e_Lambda0`` and the sampled-time
+    semantics as :class:`~qphybrid.laws.HybridComputedTorque`.
+    """
+
+    realizations: ClassVar[tuple[str, ...]] = ("acceleration",)
+
+    def __init__(
+        self,
+        assembly: Assembly,
+        x_td: Trajectory,
+        *,
+        lambda_d: Target,
+        k_p: ArrayLike,
+        k_v: ArrayLike,
+        k_f: ArrayLike,
+        contact: int = 0,
+        task: Literal["planar point", "planar pose", "spatial pose"] | None = None,
+        orientation: OrientationTrajectory | None = None,
+        e_Lambda0: float = 0.0,
+    ) -> None:
+        who = type(self).__name__
+        if not isinstance(assembly, Assembly):
+            raise ParameterError(f"{who} needs a formulations.assembly.Assembly, got {assembly!r}")
+        if len(assembly.arms) != 1 or assembly.obj is not None:
+            raise ParameterError(f"{who} needs one arm and no object (seed Part II); use CooperativeAccelerationLaw")
+        if not 0 <= contact < len(assembly.contacts):
+            raise ParameterError(f"contact index {contact} out of range: the assembly has {len(assembly.contacts)}")
+        surface = assembly.contacts[contact].surface
+        if not surface.is_rigid:
+            raise ParameterError(f"{who}: surface {surface.name!r} is elastic; the QP realizes rigid surfaces only")
+        if not surface.has_tangent:
+            raise ParameterError(f"surface {surface.name!r} has no tangent map phi_t: pass tangent= (Part II eq 8)")
+        name = task if task is not None else {2: "planar point", 3: "planar pose"}.get(assembly.nv, "spatial pose")
+        if name not in SURFACE_TASKS:
+            raise UnknownNameError("Part II task", name, list(SURFACE_TASKS))
+        self.assembly = assembly
+        self.contact = contact
+        self.surface = surface
+        self.layout = SURFACE_TASKS[name]
+        self.frame_name = f"contact{contact}"
+        self.frame = assembly.model.getFrameId(self.frame_name)
+        self.data = assembly.create_data()
+        self.task = TangentTask(x_td, self.layout.n_positions, self.layout.angular, orientation, who)
+        self.lambda_d = DesiredVector(lambda_d, 1, "lambda_d")
+        e0 = as_vector(np.atleast_1d(np.asarray(e_Lambda0, dtype=float)), 1, "e_Lambda0")
+        self.targets = ForceMotionTargets(who, self.layout.dim, 1, k_p=k_p, k_v=k_v, k_f=k_f, e0=e0)
+        self.k_p, self.k_v, self.k_f = self.targets.k_p, self.targets.k_v, self.targets.k_f
+        self.states = self.targets.states
+        self._last: AccelerationSignals | None = None
+
+    @property
+    def n_actuated(self) -> int:
+        """Size of the torque vector the controller produces."""
+        return self.assembly.n_actuated
+
+    # ------------------------------------------------------------------ the law
+    def _evaluate(self, t: float, data: pin.Data, force: float) -> AccelerationSignals:
+        model = self.assembly.model
+        pin.updateFramePlacement(model, data, self.frame)
+        err, x_f = tangent_measurement(self.task, self.layout, t, self.surface, data, model, self.frame, self.frame)
+        tg = self.targets(t, err, np.array([force]), self.lambda_d(t))
+        rec = _signals(t, err, np.array([force]), tg, None, x_f)
+        _check_finite(rec, type(self).__name__)
+        self._last = rec
+        return rec
+
+    def step(self, t: float, q: ArrayLike, v: ArrayLike, force: float | ArrayLike) -> AccelerationSignals:
+        """The targets at ``t``, state ``(q, v)`` and measured normal force (N, > 0 pressing)."""
+        t = check_time(t)
+        asm = self.assembly
+        q_ = as_vector(q, asm.nq, "q")
+        v_ = as_vector(v, asm.nv, "v")
+        lam = float(as_vector(np.atleast_1d(np.asarray(force, dtype=float)), 1, "force")[0])
+        pin.forwardKinematics(asm.model, self.data, q_, v_)
+        return self._evaluate(t, self.data, lam)
+
+    def update(self, t: float, m: StepContext, realization: str) -> Demand:
+        """The hard tangent task and the normal force ``lambda*`` (the step's kinematics, no recomputation)."""
+        t = check_time(t)
+        force = m.surface_force(self.contact, type(self).__name__)
+        rec = self._evaluate(t, own_kinematics(m, self.assembly, self.data), force)
+        task = SurfaceTangentTask(self.frame_name, self.surface, self.layout, rec.xdd_t_star, hard=True)
+        return _demand(rec, (task,), rec.force_star, None)
+
+    # ------------------------------------------------------------------ the interface
+    def check(self, assembly: Assembly) -> None:
+        check_same_model(self.assembly, assembly, type(self).__name__)
+
+    def realization(self, assembly: Assembly, asked: str = "auto") -> tuple[str, str]:
+        self.check(assembly)
+        who = type(self).__name__
+        if asked == "torque":
+            raise ParameterError(f"{who} computes no torque (it is the acceleration-level law); use 'auto'")
+        exact, rigid = exact_surface(assembly, self.contact)
+        if not exact:
+            raise ParameterError(
+                f"{who}: the acceleration realization needs exactly one rigid surface contact in the "
+                f"nominal_assembly, its own contact{self.contact}; got {rigid}"
+            )
+        return "acceleration", "the acceleration-level form of Part II eqs 29-32"
+
+    def constrained_rows(self) -> int:
+        return self.layout.dim + 1
+
+    def signals(self) -> AccelerationSignals | None:
+        """The record of the last call, or ``None``."""
+        return self._last
+
+    def reset(self) -> None:
+        """Forget the last record; ``e_Lambda`` back to ``e_Lambda0``."""
+        self._last = None
+        self.targets.reset()
+
+
+class CooperativeAccelerationLaw(Law):
+    """Part III eq 41 at the acceleration/force level, for any arms holding one object (redundant too).
+
+    ``xdd_t* = xdd_td - k_v ed_t - k_p e_t`` (object tangent motion, eq 43) and
+    ``F_cl* = F_cl,d - k_f e_F`` with ``F_cl = [f_cl; lambda]`` (eq 33) and
+    ``e_F = int (F_cl - F_cl,d) dt`` (eq 44): what :class:`~qphybrid.laws.CooperativeComputedTorque`'s
+    torque achieves in the exact model, from the same targets
+    (:class:`~qphybrid.laws.targets.ForceMotionTargets`).  The QP realizes the tangent
+    acceleration, the normal force ``lambda*`` and the internal wrench ``S f_cl*``, and the
+    load-sharing metric splits the rest (eq 28); no ``J_c^-1`` is formed, so 7-DoF arms are fine.
+
+    Tangent coordinates: with a surface (m = 1) the surface coordinates ``phi_t`` of the
+    object's contact point, without one (m = 0) the CoM position; then the object's planar
+    angle or orientation (``orientation=`` for spatial scenes).  The measured velocities are
+    the object's own (on the constraint manifold they equal ``J_t J_sL qd_s``).  The internal
+    force ``f_cl`` is in the coordinates of :func:`~qphybrid.laws.grasp_geometry.internal_force_basis`
+    (the laws' basis), the measured one is ``(S^T S)^-1 S^T F_s``; a stacked ``F_int_d`` must lie
+    in the null space of ``Q_s`` (else :class:`~qphybrid.laws.InternalForceError`, as the laws).
+    Gains and the sampled-time semantics as :class:`~qphybrid.laws.CooperativeComputedTorque`.
+    """
+
+    realizations: ClassVar[tuple[str, ...]] = ("acceleration",)
+
+    def __init__(
+        self,
+        assembly: Assembly,
+        x_td: Trajectory,
+        *,
+        k_p: ArrayLike,
+        k_v: ArrayLike,
+        k_f: ArrayLike,
+        lambda_d: Target | None = None,
+        f_cl_d: Target | None = None,
+        F_int_d: Target | None = None,
+        orientation: OrientationTrajectory | None = None,
+        reference_q: ArrayLike | None = None,
+        e_F0: ArrayLike | None = None,
+    ) -> None:
+        who = type(self).__name__
+        if not isinstance(assembly, Assembly):
+            raise ParameterError(f"{who} needs a formulations.assembly.Assembly, got {assembly!r}")
+        rigid = check_part3_assembly(assembly, who, "use SurfaceAccelerationLaw")
+        self.assembly = assembly
+        self.geometry = GraspGeometry(assembly, reference_q)
+        self.data = assembly.create_data()
+        self.m = len(rigid)
+        self.surface = rigid[0].surface if rigid else None
+        planar = assembly.planar
+        d_o = 3 if planar else 6
+        self.m_c = self.geometry.n_rows - d_o
+        if self.m_c < 0:
+            raise ParameterError(f"{who}: the grasps constrain {self.geometry.n_rows} < {d_o} object directions")
+        self.l = self.m_c + self.m
+        self.layout = TaskLayout((2 if planar else 3) - self.m, 1 if planar else 3, planar)
+        self.n_t = self.layout.dim
+        self.frame = assembly.model.getFrameId("contact0") if self.m else assembly.object_frame
+        self.task = TangentTask(x_td, self.layout.n_positions, self.layout.angular, orientation, who)
+        if self.m == 1:
+            if lambda_d is None:
+                raise ParameterError(f"{who}: the object touches a surface; pass lambda_d (desired normal force, N)")
+            self.lambda_d: DesiredVector | None = DesiredVector(lambda_d, 1, "lambda_d")
+        else:
+            if lambda_d is not None:
+                raise ParameterError(f"{who}: lambda_d given but the assembly has no surface contact (m = 0)")
+            self.lambda_d = None
+        if f_cl_d is not None and F_int_d is not None:
+            raise ParameterError(f"{who}: give the desired internal force as f_cl_d or as F_int_d, not both")
+        self.F_int_d = DesiredVector(F_int_d, self.geometry.n_rows, "F_int_d") if F_int_d is not None else None
+        self.f_cl_d = (
+            DesiredVector(np.zeros(self.m_c) if f_cl_d is None else f_cl_d, self.m_c, "f_cl_d")
+            if F_int_d is None
+            else None
+        )
+        e0 = np.zeros(self.l) if e_F0 is None else as_vector(e_F0, self.l, "e_F0")
+        self.targets = ForceMotionTargets(who, self.n_t, self.l, k_p=k_p, k_v=k_v, k_f=k_f, e0=e0)
+        self.k_p, self.k_v, self.k_f = self.targets.k_p, self.targets.k_v, self.targets.k_f
+        self.states = self.targets.states
+        self._no_force = np.zeros(0)
+        self._last: AccelerationSignals | None = None
+
+    @property
+    def n_actuated(self) -> int:
+        """Size of the torque vector the controller produces."""
+        return self.assembly.n_actuated
+
+    # ------------------------------------------------------------------ the law
+    def _evaluate(self, t: float, data: pin.Data, r: Matrix, Fs: Vector, lam: Vector) -> AccelerationSignals:
+        asm = self.assembly
+        model = asm.model
+        pin.updateFramePlacement(model, data, self.frame)
+        pin.updateFramePlacement(model, data, asm.object_frame)
+        err, _ = tangent_measurement(self.task, self.layout, t, self.surface, data, model, self.frame, asm.object_frame)
+        Q, S = self.geometry.matrices(r)
+        if self.F_int_d is not None:
+            terms = cast(Any, _GraspTerms(Q, S))  # internal_force_coordinates reads .Q_s and .S only
+            f_cl_d = internal_force_coordinates(terms, self.F_int_d(t))
+        else:
+            assert self.f_cl_d is not None
+            f_cl_d = self.f_cl_d(t)
+        F_cl_d = np.r_[f_cl_d, self.lambda_d(t)] if self.lambda_d is not None else f_cl_d
+        StS = S.T @ S
+        f_cl = np.linalg.solve(StS, S.T @ Fs)
+        F_cl: Vector = np.r_[f_cl, lam] if self.m else f_cl
+        tg = self.targets(t, err, F_cl, F_cl_d)
+        rec = _signals(t, err, F_cl, tg, S @ tg.force_star[: self.m_c], None)
+        _check_finite(rec, type(self).__name__)
+        self._last = rec
+        return rec
+
+    def _surface_lam(self, lam: ArrayLike | None) -> Vector:
+        if self.m == 1:
+            if lam is None:
+                raise ParameterError(f"{type(self).__name__}: pass lam, the measured normal force of the surface [N]")
+            return as_vector(np.atleast_1d(np.asarray(lam, dtype=float)), 1, "lam")
+        if lam is not None and np.size(lam) != 0:
+            raise ShapeError(f"{type(self).__name__}: lam given but the assembly has no surface contact")
+        return self._no_force
+
+    def step(
+        self,
+        t: float,
+        q: ArrayLike,
+        v: ArrayLike,
+        F_s: Mapping[str, ArrayLike] | ArrayLike,
+        lam: ArrayLike | None = None,
+    ) -> AccelerationSignals:
+        """The targets at ``t`` and the assembly state ``(q, v)``, from the measured wrenches and normal force.
+
+        ``F_s`` as :meth:`qphybrid.laws.CooperativeComputedTorque.step` (a mapping arm -> wrench
+        or the stack in arm order), ``lam`` the measured surface force (when there is one).
+        """
+        t = check_time(t)
+        asm = self.assembly
+        q_ = as_vector(q, asm.nq, "q")
+        v_ = as_vector(v, asm.nv, "v")
+        Fs = stack_wrenches(self.geometry, F_s)
+        lam_ = self._surface_lam(lam)
+        pin.forwardKinematics(asm.model, self.data, q_, v_)
+        pin.updateFramePlacements(asm.model, self.data)
+        return self._evaluate(t, self.data, self.geometry.offsets(self.data), Fs, lam_)
+
+    def update(self, t: float, m: StepContext, realization: str) -> Demand:
+        """The hard object task, ``lambda*`` and ``S f_cl*`` at the step's kinematics and measured forces."""
+        t = check_time(t)
+        who = type(self).__name__
+        Fs = measured_wrenches(self.geometry, m, who)
+        lam = np.array([m.surface_force(0, who)]) if self.m else self._no_force
+        data = own_kinematics(m, self.assembly, self.data)
+        r = m.grasp_offsets[self.geometry.from_constraint] if data is m.data else self.geometry.offsets(data)
+        rec = self._evaluate(t, data, r, Fs, lam)
+        task: AccelerationTask
+        if self.m == 1:
+            assert self.surface is not None
+            task = SurfaceTangentTask("contact0", self.surface, self.layout, rec.xdd_t_star, hard=True)
+        else:
+            task = ObjectAccelerationTask(rec.xdd_t_star, hard=True)
+        f_int = cast(Vector, rec.internal_wrench_star)[self.geometry.to_qp]
+        return _demand(rec, (task,), rec.force_star[self.m_c :] if self.m else None, f_int)
+
+    # ------------------------------------------------------------------ the interface
+    def check(self, assembly: Assembly) -> None:
+        check_same_model(self.assembly, assembly, type(self).__name__)
+
+    def realization(self, assembly: Assembly, asked: str = "auto") -> tuple[str, str]:
+        self.check(assembly)
+        if asked == "torque":
+            raise ParameterError(
+                f"{type(self).__name__} computes no torque (it is the acceleration-level law); use 'auto'"
+            )
+        return "acceleration", "the acceleration-level form of Part III eq 41"
+
+    def constrained_rows(self) -> int:
+        return self.geometry.n_rows
+
+    def signals(self) -> AccelerationSignals | None:
+        """The record of the last call, or ``None``."""
+        return self._last
+
+    def reset(self) -> None:
+        """Forget the last record; ``e_F`` back to ``e_F0``."""
+        self._last = None
+        self.targets.reset()
+
+
+def _signals(
+    t: float, err: TangentErrors, force: Vector, tg: Targets, internal: Vector | None, x_f: float | None
+) -> AccelerationSignals:
+    return AccelerationSignals(
+        t=t,
+        x_t=err.x_t,
+        e_t=err.e_t,
+        ed_t=err.ed_t,
+        xdd_t_star=tg.xdd_t,
+        force=force,
+        force_d=tg.force_d,
+        e_force=tg.e_force,
+        e_force_integral=tg.e_integral,
+        force_star=tg.force_star,
+        internal_wrench_star=internal,
+        x_f=x_f,
+    )
+
+
+def _demand(
+    rec: AccelerationSignals, tasks: tuple[AccelerationTask, ...], lam: Vector | None, f_int: Vector | None
+) -> Demand:
+    return Demand(rec, tasks=tasks, lam=lam, f_int=f_int, xdd_t=rec.xdd_t_star, error=rec.e_t, force_error=rec.e_force)
+
+
+class _GraspTerms(NamedTuple):
+    Q_s: Matrix
+    S: Matrix
+
+
+def _check_finite(rec: AccelerationSignals, who: str) -> None:
+    for name in ("xdd_t_star", "force_star"):
+        value = getattr(rec, name)
+        if not np.all(np.isfinite(value)):
+            raise NonFiniteError(f"{who} produced a non-finite {name} {value.tolist()} at t={rec.t}")

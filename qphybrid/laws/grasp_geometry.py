@@ -1,0 +1,160 @@
+r"""The grasp geometry of the Part III laws: ``Q_s`` and the differentiable basis ``S`` of its null space (eq 28).
+
+:class:`GraspGeometry` stacks an assembly's grasps in arm order (the laws' order),
+:func:`internal_force_basis` gives the basis ``S`` that :mod:`formulations.cooperative` uses,
+for any number of joints, and :func:`stack_wrenches` reads measured wrenches into that order.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import ArrayLike, NDArray
+
+from formulations._checks import as_vector
+from formulations.assembly import Assembly, ConstraintBlock
+from formulations.errors import ParameterError, ShapeError, UnknownNameError
+from formulations.grasp import grasp_matrix, null_space
+from qphybrid.context import StepContext
+
+__all__ = ["GraspGeometry", "internal_force_basis", "measured_wrenches", "stack_wrenches"]
+
+Vector = NDArray[np.float64]
+Matrix = NDArray[np.float64]
+
+
+def internal_force_basis(r: Matrix, kinds: Sequence[str], planar: bool, S_ref: Matrix | None = None) -> Matrix:
+    """The basis ``S`` of the null space of ``Q_s`` (seed Part III eq 28) of :mod:`formulations.cooperative`.
+
+    - all welds: ``S = [[-Q(r_2 - r_1) ... -Q(r_v - r_1)], [I, 0, ...], ..., [0, ..., I]]``,
+      so ``f_cl`` are the internal parts of the wrenches of arms 2..v (arm 1 balances them);
+    - two planar point grasps: ``S = [-u; u]``, ``u`` the unit vector from grasp 1 to grasp 2
+      (``f_cl > 0`` pulls the grasps apart);
+    - otherwise ``S = (I - Q^+ Q) S_ref`` with ``S_ref`` taken at a reference configuration.
+
+    ``r`` holds the offsets ``r_i = p_i - p_c`` in arm order.  The basis is the one whose
+    coordinates the laws' ``f_cl_d`` use; it is differentiable in time (the seed leaves the
+    choice open, line 2160) and defined for any number of arm joints.
+    """
+    kinds = list(kinds)
+    Q = grasp_matrix(r, kinds)
+    d_o, n = Q.shape
+    if all(k == "weld" for k in kinds):
+        S = np.zeros((n, n - d_o))
+        for i in range(1, len(kinds)):
+            cols = slice((i - 1) * d_o, i * d_o)
+            S[:d_o, cols] = -grasp_matrix(r[i] - r[0], ["weld"])
+            S[i * d_o : (i + 1) * d_o, cols] = np.eye(d_o)
+        return S
+    if planar and kinds == ["point", "point"]:
+        delta = r[1] - r[0]
+        u = delta / float(np.linalg.norm(delta))
+        return np.r_[-u, u][:, None]
+    if S_ref is None:
+        raise ParameterError(
+            f"grasps {kinds}: the internal-force basis needs a reference (S_ref = null_space(Q_s) at a reference "
+            "configuration; pass reference_q=)"
+        )
+    return np.asarray((np.eye(n) - Q.T @ np.linalg.solve(Q @ Q.T, Q)) @ S_ref, dtype=np.float64)
+
+
+def _arm_order_blocks(assembly: Assembly) -> list[ConstraintBlock]:
+    order = {a.name: k for k, a in enumerate(assembly.arms)}
+    return sorted(
+        (b for b in assembly.constraint_blocks if b.kind != "surface"),
+        key=lambda b: order[assembly.grasps[b.entry].arm],
+    )
+
+
+class GraspGeometry:
+    """``Q_s``, ``S`` and the wrench stacking of an assembly's grasps, in arm order (as the Part III laws).
+
+    ``reference_q`` fixes ``S_ref`` for grasp sets without an explicit basis
+    (:func:`internal_force_basis`).  :attr:`arms` is the arm order of the stacked wrenches;
+    :attr:`to_qp` permutes a stacked vector from arm order to the assembly's constraint
+    order (the order of :class:`~qphybrid.qp.HybridQP`'s grasp rows).
+    """
+
+    def __init__(self, assembly: Assembly, reference_q: ArrayLike | None = None) -> None:
+        if assembly.obj is None or not assembly.grasps:
+            raise ParameterError("GraspGeometry needs an assembly with an object and grasps")
+        self.assembly = assembly
+        self.planar = assembly.planar
+        self.blocks = _arm_order_blocks(assembly)
+        self.arms = tuple(assembly.grasps[b.entry].arm for b in self.blocks)
+        self.kinds = [b.kind for b in self.blocks]
+        self.d_g = [int(b.selection.size) for b in self.blocks]
+        self.n_rows = sum(self.d_g)
+        # arm-order position of each constraint-order grasp row
+        start, k = {}, 0
+        for b, d in zip(self.blocks, self.d_g, strict=True):
+            start[b.name] = k
+            k += d
+        qp_order = [b for b in assembly.constraint_blocks if b.kind != "surface"]
+        #: per arm-order grasp, its position among the constraint-order grasps (``r_arm = r[from_constraint]``)
+        self.from_constraint = np.array([qp_order.index(b) for b in self.blocks], dtype=np.intp)
+        self.to_qp = np.concatenate(
+            [np.arange(start[b.name], start[b.name] + b.selection.size) for b in qp_order]
+        ).astype(np.intp)
+        self.S_ref: Matrix | None = None
+        if not (all(k == "weld" for k in self.kinds) or (self.planar and self.kinds == ["point", "point"])):
+            if reference_q is None:
+                raise ParameterError(
+                    f"grasps {self.kinds}: the internal-force basis needs reference_q= (S_ref = null_space(Q_s) there)"
+                )
+            r_ref = self.offsets(assembly.create_data(), as_vector(reference_q, assembly.nq, "reference_q"))
+            self.S_ref = null_space(grasp_matrix(r_ref, self.kinds))
+
+    def offsets(self, data: pin.Data, q: Vector | None = None) -> Matrix:
+        """``r_i = p_i - p_c`` in arm order; computes the frame placements first if ``q`` is given."""
+        asm = self.assembly
+        if q is not None:
+            pin.framesForwardKinematics(asm.model, data, q)
+        p_c = data.oMf[asm.object_frame].translation
+        r = np.array([data.oMf[b.frame_a].translation - p_c for b in self.blocks])
+        return r[:, :2] if self.planar else r
+
+    def matrices(self, r: Matrix) -> tuple[Matrix, Matrix]:
+        """``(Q_s, S)`` at the offsets ``r`` (arm order)."""
+        return grasp_matrix(r, self.kinds), internal_force_basis(r, self.kinds, self.planar, self.S_ref)
+
+
+def stack_wrenches(geometry: GraspGeometry, wrenches: Mapping[str, ArrayLike] | ArrayLike) -> Vector:
+    """``F_s`` in arm order from a mapping arm -> wrench (e.g. the plant's ``last_grasp_wrenches``) or a stack.
+
+    Each grasp keeps its constrained components (``[force; torque]`` 6-D, planar
+    ``[f_x, f_y, tau_z]``; a point grasp its force), as :func:`qphybrid.laws.stack_grasp_wrenches`.
+    """
+    if isinstance(wrenches, Mapping):
+        out = []
+        full = 3 if geometry.planar else 6
+        for arm, d in zip(geometry.arms, geometry.d_g, strict=True):
+            if arm not in wrenches:
+                raise UnknownNameError("arm in the grasp wrenches", arm, list(wrenches))
+            w = np.atleast_1d(np.asarray(wrenches[arm], dtype=float))
+            if w.shape not in ((full,), (d,)):
+                raise ShapeError(f"the wrench of arm {arm!r} must have shape ({full},) or ({d},), got {w.shape}")
+            out.append(as_vector(w[:d], d, f"wrench of arm {arm!r}"))
+        return np.concatenate(out)
+    return as_vector(wrenches, geometry.n_rows, "grasp wrenches (stacked in arm order)")
+
+
+def measured_wrenches(geometry: GraspGeometry, m: StepContext, who: str) -> Vector:
+    """The step's measured ``F_s`` in arm order, its internal part in the controller's metric.
+
+    With a load-sharing metric other than Moore-Penrose (``m.internal_metric``), the wrenches are
+    re-split as ``Q^+ Q F_s + P_W F_s`` (``P_W`` the metric's internal projector): the law then
+    measures the internal force in the metric's sense, and its force loop does not undo the
+    metric's split (``docs/qp.md``, "Load sharing").  Identity for ``"pinv"``.
+    """
+    Fs = stack_wrenches(geometry, m.measured_wrenches(who))
+    if m.internal_metric is None:
+        return Fs
+    to_qp = geometry.to_qp
+    Fq = Fs[to_qp]
+    Fq = Fq - m.internal_projector(None) @ Fq + m.internal_projector(m.internal_metric) @ Fq
+    out = np.empty_like(Fs)
+    out[to_qp] = Fq
+    return out

@@ -1,0 +1,207 @@
+r"""Tangent tasks on a surface: the position-controlled subspace at the acceleration level (seed Part II eqs 8-11, 22).
+
+- :class:`TaskLayout` / :data:`SURFACE_TASKS`: which tangent coordinates a task has
+  (surface coordinates ``phi_t``, then a planar angle or a spatial orientation);
+- :class:`SurfaceTangentTask`: the QP task ``xdd_t = J_t qdd + J_t' qd`` of a contact point,
+  with ``x_t = [phi_t(p); orientation]`` (Part II eqs 8, 10-11, 22 without the normal row;
+  Part III eq 37's ``J_t J_sL``), which needs no ``J_w^-1``;
+- :func:`tangent_measurement`: the tangent errors of a law from the step's kinematics;
+- :func:`desired_tangent_acceleration`: ``xdd_td(t)`` of a law's task.
+
+Conventions are those of the laws: ``x_f`` penetration, tangent coordinates the surface's
+``phi_t``, angular errors ``log3(R R_d^T)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import NDArray
+
+from formulations._checks import as_vector
+from formulations.assembly import Assembly
+from formulations.errors import ParameterError
+from formulations.surfaces import Surface
+from qphybrid.laws.tasks import TangentErrors, TangentTask
+from qphybrid.tasks import AccelerationTask, TaskContext, TaskRows
+
+__all__ = [
+    "SURFACE_TASKS",
+    "SurfaceTangentTask",
+    "TaskLayout",
+    "desired_tangent_acceleration",
+    "exact_surface",
+    "tangent_measurement",
+]
+
+Vector = NDArray[np.float64]
+Matrix = NDArray[np.float64]
+LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+class TaskLayout(NamedTuple):
+    """The tangent coordinates of a task: ``n_positions`` surface coordinates, then ``angular`` rows.
+
+    ``angular`` is 0 (none), 1 (the planar angle about z) or 3 (a spatial orientation);
+    ``planar`` says the positions use the x-y components only (seed Part II section 4).
+    """
+
+    n_positions: int
+    angular: int
+    planar: bool
+
+    @property
+    def dim(self) -> int:
+        """The number of tangent rows."""
+        return self.n_positions + self.angular
+
+    def angular_rows(self) -> NDArray[np.intp]:
+        """Rows of a 6-D ``LOCAL_WORLD_ALIGNED`` twist that are the angular tangent coordinates."""
+        if self.angular == 0:
+            return np.zeros(0, dtype=np.intp)
+        return np.array([5], dtype=np.intp) if self.angular == 1 else np.arange(3, 6, dtype=np.intp)
+
+
+#: Part II task layouts by name (seed Part II section 3: planar point, planar pose, spatial pose).
+SURFACE_TASKS: dict[str, TaskLayout] = {
+    "planar point": TaskLayout(1, 0, True),
+    "planar pose": TaskLayout(1, 1, True),
+    "spatial pose": TaskLayout(2, 3, False),
+}
+
+
+def desired_tangent_acceleration(task: TangentTask, t: float) -> Vector:
+    """``xdd_td(t)``: the desired tangent acceleration of a law's :class:`~qphybrid.laws.tasks.TangentTask`.
+
+    Positions (and the planar angle) from the trajectory's second derivative; for a
+    spatial task the orientation trajectory's ``omegadot_d`` follows (the rows of
+    :meth:`~qphybrid.laws.tasks.TangentTask.errors`).
+    """
+    p = task.trajectory(t)
+    if p.qdd is None:  # excluded by require_trajectory(order=2)
+        raise ParameterError(f"the trajectory {task.trajectory!r} returned no second derivative at t={t}")
+    if task.angular == 3:
+        assert task.orientation is not None  # required by TangentTask for angular == 3
+        return np.r_[np.asarray(p.qdd, dtype=float), task.orientation(t).omega_dot]
+    return np.asarray(p.qdd, dtype=float).copy()
+
+
+# --------------------------------------------------------------------------------------------------
+# The tangent task
+# --------------------------------------------------------------------------------------------------
+
+
+def _tangent_rows(layout: TaskLayout, sp_jacobian: Matrix) -> Matrix:
+    """``T`` with ``xd_t = T [pdot; omega]``: the surface's tangent Jacobian rows, then the angular rows."""
+    T = np.zeros((layout.dim, 6))
+    k = layout.n_positions
+    Tj = sp_jacobian[:k]
+    if layout.planar:
+        T[:k, :2] = Tj[:, :2]
+    else:
+        T[:k, :3] = Tj
+    for i, row in enumerate(layout.angular_rows()):
+        T[k + i, row] = 1.0
+    return T
+
+
+@dataclass(frozen=True, eq=False)
+class SurfaceTangentTask(AccelerationTask):
+    """The tangent acceleration of a point on a surface: ``T (J qdd + J' qd) + T' pdot = target``.
+
+    ``x_t = [phi_t(p)[:n_positions]; angle or orientation]`` of the frame ``frame`` (a contact
+    point ``"contact<k>"``), so ``xd_t = T [pdot; omega]`` with ``T`` the rows of
+    :func:`_tangent_rows`: the surface's tangent Jacobian ``J_t = d phi_t / dp`` (seed Part II
+    eq 11) on the linear velocity and the identity on the angular rows.  Its derivative is
+    ``T a + d/dt(J_t) pdot`` with ``a`` the frame's classical acceleration
+    (``LOCAL_WORLD_ALIGNED``): the tangent rows of Part II eq 25's ``J_w qdd + J_w' qd`` and
+    of Part III eq 39's ``J_c qdd_s + J_c' qd_s``, with no inverse.  ``target`` has
+    ``layout.dim`` entries.  Evaluated on the QP's data at the current state.
+    """
+
+    frame: str
+    surface: Surface
+    layout: TaskLayout
+    target: Vector
+    weight: float | Vector = 1.0
+    hard: bool = False
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.surface, Surface) or not self.surface.has_tangent:
+            raise ParameterError(f"SurfaceTangentTask needs a surface with a tangent map phi_t, got {self.surface!r}")
+        object.__setattr__(
+            self, "target", as_vector(self.target, self.layout.dim, f"SurfaceTangentTask({self.frame!r}) target")
+        )
+        w = self.weight
+        if not isinstance(w, float | int):
+            w = as_vector(w, self.layout.dim, "SurfaceTangentTask weight")
+            if np.any(w < 0):
+                raise ParameterError(f"SurfaceTangentTask weight must be >= 0, got {w.tolist()}")
+        elif w < 0:
+            raise ParameterError(f"SurfaceTangentTask weight must be >= 0, got {w}")
+        else:
+            w = float(w)
+        object.__setattr__(self, "weight", w)
+        object.__setattr__(self, "hard", bool(self.hard))
+
+    def evaluate(self, ctx: TaskContext) -> TaskRows:
+        """The task's rows at the state of ``ctx`` (frame Jacobian, classical drift, surface curvature)."""
+        model, data = ctx.model, ctx.data
+        fid = ctx.frame_id(self.frame)
+        J6 = pin.getFrameJacobian(model, data, fid, LWA)  # also updates data.oMf[fid]
+        acc = pin.getFrameClassicalAcceleration(model, data, fid, LWA).vector
+        p = data.oMf[fid].translation
+        pdot = pin.getFrameVelocity(model, data, fid, LWA).linear
+        sp = self.surface.evaluate(p, pdot)
+        assert sp.tangent_jacobian is not None and sp.tangent_drift is not None  # has_tangent checked
+        T = _tangent_rows(self.layout, sp.tangent_jacobian)
+        drift = T @ acc
+        drift[: self.layout.n_positions] += sp.tangent_drift[: self.layout.n_positions]  # d/dt(J_t) pdot
+        asm = ctx.assembly
+        object_only = bool(ctx.object_root and model.frames[fid].parentJoint == asm.object_joint)
+        return TaskRows(T @ J6, self.target - drift, None, object_only)
+
+
+def tangent_measurement(
+    task: TangentTask,
+    layout: TaskLayout,
+    t: float,
+    surface: Surface | None,
+    data: pin.Data,
+    model: pin.Model,
+    frame: int,
+    body_frame: int,
+) -> tuple[TangentErrors, float]:
+    """Tangent errors at ``t`` from the kinematics in ``data`` (placements and velocities computed).
+
+    With a surface the positions are ``phi_t`` of the point ``frame`` and their rates
+    ``J_t pdot``; without one the positions are the origin of ``frame``.  The orientation and
+    the angular rates are those of ``body_frame``.  Returns the errors and the penetration.
+    """
+    p = data.oMf[frame].translation
+    pdot = pin.getFrameVelocity(model, data, frame, LWA).linear
+    k = layout.n_positions
+    x_f = 0.0
+    if surface is not None:
+        sp = surface.evaluate(p, pdot)
+        assert sp.tangent is not None and sp.tangent_jacobian is not None
+        Tj = sp.tangent_jacobian[:k]
+        positions = np.asarray(sp.tangent[:k], dtype=float)
+        rates = Tj[:, :2] @ pdot[:2] if layout.planar else Tj @ pdot
+        x_f = -sp.value / float(np.linalg.norm(sp.gradient))
+    else:
+        positions = p[:k].copy()
+        rates = pdot[:k].copy()
+    omega = pin.getFrameVelocity(model, data, body_frame, LWA).angular
+    ang = omega[2:3] if layout.angular == 1 else (omega.copy() if layout.angular == 3 else np.zeros(0))
+    R = data.oMf[body_frame].rotation
+    return task.errors(t, positions, R, np.r_[rates, ang]), x_f
+
+
+def exact_surface(assembly: Assembly, contact: int) -> tuple[bool, list[str]]:
+    """Whether ``assembly``'s only rigid surface contact is ``contact<k>`` (the QP then has its force row)."""
+    rigid = [b.name for b in assembly.constraint_blocks if b.kind == "surface"]
+    return rigid == [f"contact{contact}"], rigid

@@ -1,0 +1,68 @@
+r"""The one core of each computed-torque law: its motion and force targets (seed Part II eqs 30-32, Part III eqs 43-44).
+
+The torque-level laws (:class:`~qphybrid.laws.HybridComputedTorque`,
+:class:`~qphybrid.laws.CooperativeComputedTorque`) and their acceleration-level forms
+(:class:`~qphybrid.laws.SurfaceAccelerationLaw`, :class:`~qphybrid.laws.CooperativeAccelerationLaw`)
+compute their targets here, once:
+
+    xdd_t* = xdd_td - k_v ed_t - k_p e_t                       (Part II eq 32, Part III eq 43)
+    F*     = F_d - k_f e_F,   e_F = int (F - F_d) dt            (Part II eqs 30b-31, Part III eq 44)
+
+with ``F = lambda`` (one arm on a surface) or ``F = F_cl = [f_cl; lambda]`` (Part III eq 33).
+The torque-level laws add ``T = J^T (M xdd* + C xd + G + E_f F*)`` in their constraint space;
+the acceleration-level forms hand the targets to the QP as they are.
+
+The integral advances in sampled time (:class:`~qphybrid.laws.tasks.SampledStates`): by ``dt``
+times the error measured at the call, the first call at the initial value.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from qphybrid.laws.tasks import SampledStates, TangentErrors, diagonal_gain
+
+Vector = NDArray[np.float64]
+
+__all__ = ["ForceMotionTargets", "Targets"]
+
+
+class Targets(NamedTuple):
+    """One evaluation: ``xdd_t`` the commanded tangent acceleration; ``force_d`` the desired force,
+    ``e_force = force - force_d``, ``e_integral`` its integral, ``force_star = force_d - k_f e_integral``."""
+
+    xdd_t: Vector
+    force_d: Vector
+    e_force: Vector
+    e_integral: Vector
+    force_star: Vector
+
+
+class ForceMotionTargets:
+    """The targets of a computed-torque law: tangent gains ``k_p, k_v`` (size ``n_t``), force gain ``k_f`` (``n_f``).
+
+    ``force_d`` is a :class:`~qphybrid.laws.tasks.DesiredVector` of ``n_f`` entries (or a
+    callable giving them, for Part III's ``[f_cl,d; lambda_d]``); ``e0`` the initial integral.
+    """
+
+    def __init__(self, who: str, n_t: int, n_f: int, *, k_p: ArrayLike, k_v: ArrayLike, k_f: ArrayLike, e0: Vector):
+        self.k_p = diagonal_gain(k_p, n_t, "k_p")
+        self.k_v = diagonal_gain(k_v, n_t, "k_v")
+        self.k_f = diagonal_gain(k_f, n_f, "k_f")
+        self.states = SampledStates(who, {"e_F": np.asarray(e0, dtype=float)})
+
+    def __call__(self, t: float, err: TangentErrors, force: Vector, force_d: Vector) -> Targets:
+        """The targets at ``t`` from the tangent errors and the measured and desired forces (advances ``e_F``)."""
+        e_force = force - force_d
+        dt, st = self.states.base(t)
+        e_int = st["e_F"] + (0.0 if dt is None else dt * e_force)
+        self.states.accept(t, {"e_F": e_int})
+        xdd_t = err.xdd_td - self.k_v * err.ed_t - self.k_p * err.e_t
+        return Targets(xdd_t, force_d, e_force, e_int, force_d - self.k_f * e_int)
+
+    def reset(self) -> None:
+        """The integral back to its initial value."""
+        self.states.reset()
