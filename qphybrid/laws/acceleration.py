@@ -312,7 +312,7 @@ class CooperativeAccelerationLaw(Law):
         F_cl_d = np.r_[f_cl_d, self.lambda_d(t)] if self.lambda_d is not None else f_cl_d
         StS = S.T @ S
         f_cl = np.linalg.solve(StS, S.T @ Fs)
-        F_cl: Vector = np.r_[f_cl, lam] if self.m else f_cl
+        F_cl = cast(Vector, np.r_[f_cl, lam] if self.m else f_cl)
         tg = self.targets(t, err, F_cl, F_cl_d)
         rec = _signals(t, err, F_cl, tg, S @ tg.force_star[: self.m_c], None)
         _check_finite(rec, type(self).__name__)
