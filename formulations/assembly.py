@@ -328,6 +328,7 @@ class Assembly:
             self.arm_v[arm.name] = slice(first.idx_v, first.idx_v + arm.model.nv)
         n_act = sum(a.model.nv for a in self.arms)
         self.actuated_v: NDArray[np.intp] = np.arange(n_act)
+        self.actuated_v.flags.writeable = False  # an index map: read it, do not edit it
         if self.obj is not None:
             oj = model.joints[model.getJointId(self.obj.name)]
             self.object_q = slice(oj.idx_q, oj.idx_q + oj.nq)

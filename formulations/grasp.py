@@ -26,6 +26,8 @@ Load distribution always names its metric (``"pinv"``, ``"inertia"``, ``"weighte
 
 from __future__ import annotations
 
+import functools
+import math
 from collections.abc import Sequence
 from typing import Final
 
@@ -37,6 +39,7 @@ from formulations._checks import as_matrix, as_spd, as_vector, positive
 from formulations.errors import NonFiniteError, ParameterError, ShapeError, SingularGraspError, UnknownNameError
 
 Array = NDArray[np.float64]
+IntArray = NDArray[np.intp]
 
 METRICS: Final[tuple[str, ...]] = ("pinv", "inertia", "weighted")
 GRASP_KINDS: Final[tuple[str, ...]] = ("weld", "point")
@@ -49,6 +52,15 @@ GRAVITY_2D: Final[tuple[float, float]] = (0.0, -9.81)
 
 def _as_offsets(offsets: ArrayLike) -> Array:
     """Offsets as a finite ``(v, 3)`` or ``(v, 2)`` float array (a single 1-D offset is one grasp)."""
+    if (
+        type(offsets) is np.ndarray
+        and offsets.dtype == np.float64
+        and offsets.ndim == 2
+        and offsets.shape[1] in (2, 3)
+        and offsets.shape[0] >= 1
+        and math.isfinite(float(np.sum(offsets)))
+    ):
+        return offsets  # the common, valid input (an infinite or NaN entry makes the sum non-finite)
     try:
         arr = np.asarray(offsets, dtype=float)
     except (TypeError, ValueError) as exc:
@@ -117,33 +129,60 @@ def grasp_matrix(offsets: ArrayLike, kinds: Sequence[str] | None = None) -> Arra
     """
     r = _as_offsets(offsets)
     v, dim = r.shape
-    ks = _as_kinds(kinds, v)
-    sizes = _block_sizes(ks, dim)
+    Q, pos, pos_src, neg, neg_src = _grasp_layout(_as_kinds(kinds, v), dim)
+    Q = Q.copy()
+    flat, rf = Q.reshape(-1), r.reshape(-1)
+    flat[pos] = rf[pos_src]
+    flat[neg] = -rf[neg_src]
+    return Q
+
+
+@functools.lru_cache(maxsize=64)
+def _grasp_layout(kinds: tuple[str, ...], dim: int) -> tuple[Array, IntArray, IntArray, IntArray, IntArray]:
+    """The constant part of ``Q_s`` for these grasps, and where the offsets go (flat indices).
+
+    Spatial block at column ``c``: ``Q[3:6, c:c+3] = skew(r_i)``, i.e. ``-z, y`` in row 3,
+    ``z, -x`` in row 4, ``-y, x`` in row 5; planar: ``-r_y, r_x`` in row 2.  Returns
+    ``(template, pos, pos_src, neg, neg_src)``: ``Q.flat[pos] = r.flat[pos_src]`` and
+    ``Q.flat[neg] = -r.flat[neg_src]`` (``r`` of shape ``(v, dim)``).
+    """
+    sizes = _block_sizes(kinds, dim)
     rows = 6 if dim == 3 else 3
-    Q = np.zeros((rows, sum(sizes)))
-    if dim == 3:
-        x, y, z = r[:, 0], r[:, 1], r[:, 2]
-        zero = np.zeros(v)
-        # skew(r_i) for all grasps at once, shape (v, 3, 3)
-        S = np.stack([zero, -z, y, z, zero, -x, -y, x, zero], axis=1).reshape(v, 3, 3)
-        col = 0
-        for i, n in enumerate(sizes):
-            Q[0:3, col : col + 3] = np.eye(3)
-            Q[3:6, col : col + 3] = S[i]
+    ncol = sum(sizes)
+    Q = np.zeros((rows, ncol))
+    pos: list[int] = []
+    pos_src: list[int] = []
+    neg: list[int] = []
+    neg_src: list[int] = []
+    col = 0
+    for i, n in enumerate(sizes):
+        x, y, z = (dim * i, dim * i + 1, dim * i + 2)
+        if dim == 3:
+            Q[0, col] = Q[1, col + 1] = Q[2, col + 2] = 1.0
             if n == 6:
-                Q[3:6, col + 3 : col + 6] = np.eye(3)
-            col += n
-    else:
-        col = 0
-        for i, n in enumerate(sizes):
-            Q[0, col] = 1.0
-            Q[1, col + 1] = 1.0
-            Q[2, col] = -r[i, 1]
-            Q[2, col + 1] = r[i, 0]
+                Q[3, col + 3] = Q[4, col + 4] = Q[5, col + 5] = 1.0
+            for row, c, src, sign in (
+                (3, 1, z, -1),
+                (3, 2, y, 1),
+                (4, 0, z, 1),
+                (4, 2, x, -1),
+                (5, 0, y, -1),
+                (5, 1, x, 1),
+            ):
+                (pos if sign > 0 else neg).append(row * ncol + col + c)
+                (pos_src if sign > 0 else neg_src).append(src)
+        else:
+            Q[0, col] = Q[1, col + 1] = 1.0
             if n == 3:
                 Q[2, col + 2] = 1.0
-            col += n
-    return Q
+            neg.append(2 * ncol + col)
+            neg_src.append(y)
+            pos.append(2 * ncol + col + 1)
+            pos_src.append(x)
+        col += n
+    Q.flags.writeable = False
+    idx = [np.asarray(a, dtype=np.intp) for a in (pos, pos_src, neg, neg_src)]
+    return Q, idx[0], idx[1], idx[2], idx[3]
 
 
 # --------------------------------------------------------------------------- rank and null space

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -20,6 +20,18 @@ from qphybrid.problem import INF
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.intp]
+_T = TypeVar("_T")
+
+
+def trusted(cls: type[_T], **fields: Any) -> _T:
+    """Build a frozen dataclass without its checks (its ``__init__``/``__post_init__``).
+
+    Only for values the library made and checked itself, on the per-step path (a law's
+    targets, the QP's solution); every field must be given.
+    """
+    obj = object.__new__(cls)
+    obj.__dict__.update(fields)
+    return obj
 
 
 def _vec(value: ArrayLike, name: str) -> Array:

@@ -27,10 +27,12 @@ import pinocchio as pin
 from numpy.typing import NDArray
 
 from formulations._checks import as_vector
+from formulations._linalg import spd_solve
 from formulations.assembly import Assembly
 from formulations.constraint_kernel import LWA, ConstraintKernel
 from formulations.errors import ParameterError, ShapeError, UnknownNameError
 from formulations.grasp import grasp_matrix
+from formulations.surfaces import Surface, SurfacePoint
 
 Array = NDArray[np.float64]
 
@@ -90,6 +92,7 @@ class StepContext:
         oj = assembly.object_joint
         self.object_root = bool(oj > 0 and self.model.parents[oj] == 0)
         self._cache: dict[Any, Any] = {}
+        self._inverses: dict[int, tuple[Array, Array]] = {}
         self._frame_ids: dict[str, int] = {}
         self._joint_cols: dict[tuple[str, ...] | None, NDArray[np.intp]] = {None: assembly.actuated_v}
 
@@ -132,18 +135,38 @@ class StepContext:
             Q = self._cache["Q"] = grasp_matrix(self.grasp_offsets, self.grasp_kinds)
         return Q
 
+    def generalized_inverse(self, W: Array | None = None) -> Array:
+        """``Q_W^+ = W^-1 Q^T (Q W^-1 Q^T)^-1`` at this step (``W=None``: Moore-Penrose), cached per ``W``.
+
+        The minimizer of ``F^T W F`` under ``Q_s F = F_o`` is ``Q_W^+ F_o`` (seed Part III eq 28).
+        ``W`` is a constant metric: its inverse is computed once per context.
+        """
+        key = ("Q+", id(W))
+        Qp = self._cache.get(key)
+        if Qp is None:
+            Q = self.grasp_matrix
+            if W is None:
+                X = Q.T
+            else:
+                held = self._inverses.get(id(W))
+                if held is None or held[0] is not W:
+                    held = (W, np.asarray(np.linalg.inv(W), dtype=float))
+                    self._inverses[id(W)] = held
+                X = held[1] @ Q.T
+            Qp = self._cache[key] = spd_solve(Q @ X, X.T).T  # Q X is SPD for a full-rank Q
+        return Qp
+
     def internal_projector(self, W: Array | None = None) -> Array:
         """``P_W = I - Q_W^+ Q_s``: the internal part of the stacked wrenches in the metric ``F^T W F``.
 
-        ``W=None`` is Moore-Penrose.  ``Q_W^+ = W^-1 Q^T (Q W^-1 Q^T)^-1`` (seed Part III eq 28);
-        cached per ``W`` object for the step.
+        ``W=None`` is Moore-Penrose (seed Part III eq 28); cached per ``W`` for the step.
         """
         key = ("P", id(W))
         P = self._cache.get(key)
         if P is None:
-            Q = self.grasp_matrix
-            X = Q.T if W is None else np.linalg.solve(W, Q.T)
-            P = np.eye(Q.shape[1]) - X @ np.linalg.solve(Q @ X, Q)
+            P = self.generalized_inverse(W) @ self.grasp_matrix
+            np.negative(P, out=P)
+            P.reshape(-1)[:: P.shape[0] + 1] += 1.0
             self._cache[key] = P
         return P
 
@@ -211,6 +234,16 @@ class StepContext:
     def frame_velocity(self, frame: int) -> pin.Motion:
         """The twist of ``frame`` (world axes, at its origin)."""
         return pin.getFrameVelocity(self.model, self.data, frame, LWA)
+
+    def surface_point(self, frame: int, surface: Surface) -> tuple[Array, Array, SurfacePoint]:
+        """``(p, pdot, surface.evaluate(p, pdot))`` of ``frame``'s origin on ``surface``, once per step."""
+        key = ("surface", frame, id(surface))
+        hit: tuple[Array, Array, SurfacePoint] | None = self._cache.get(key)
+        if hit is None:
+            p = pin.updateFramePlacement(self.model, self.data, frame).translation
+            pdot = pin.getFrameVelocity(self.model, self.data, frame, LWA).linear
+            hit = self._cache[key] = (p, pdot, surface.evaluate(p, pdot))
+        return hit
 
     def frame_placement(self, frame: int) -> pin.SE3:
         """``oMf`` of ``frame`` at this step."""

@@ -54,11 +54,12 @@ from numpy.typing import ArrayLike, NDArray
 from formulations._checks import as_vector
 from formulations.assembly import Assembly
 from formulations.errors import NonFiniteError, ParameterError, ShapeError, UnknownNameError
+from qphybrid._checks import trusted
 from qphybrid.errors import QPSolveError
 from qphybrid.inputs import Fallback, Forces, Measurement, Posture
 from qphybrid.laws.base import Law
 from qphybrid.load_sharing import LoadSharing
-from qphybrid.qp import HybridQP, SoftConstraints, Solution, Weights
+from qphybrid.qp import Command, HybridQP, SoftConstraints, Solution, Weights
 from qphybrid.record import History, StepRecord
 from qphybrid.solvers import QPSolver
 from qphybrid.tasks import AccelerationTask, JointAccelerationTask
@@ -198,6 +199,7 @@ class HybridController:
         self.history = History()
         self._who = who
         self._soft = self.fallback.weights
+        self.last_command: Command | None = None
         self._act = asm.actuated_v
 
     # ------------------------------------------------------------------ inputs
@@ -260,14 +262,17 @@ class HybridController:
         extra = self._posture(ctx.q, ctx.v)
         d = self.law.update(tt, ctx, self.mode)
         mode = "torque" if self.mode == "torque" else "hard"
+        cmd = d.command(self.mode, self._soft, extra)
         try:
-            sol = qp.solve_step(d.command(self.mode, self._soft, extra))
+            sol = qp.solve_step(cmd)
         except QPSolveError:
             soft = d.soft_command(self._soft, extra)
             if soft is None:
                 raise
             sol = qp.solve_step(soft)
-            mode = "soft"
+            cmd, mode = soft, "soft"
+        #: the command of the last step, as the QP solved it (for inspection and benchmarks)
+        self.last_command = cmd
         rec = self._record(tt, mode, d, sol)
         if self.record:
             self.history.append(rec)
@@ -282,7 +287,7 @@ class HybridController:
             self._q_ref = q.copy()
         e = pin.difference(self.assembly.model, q, self._q_ref)[self._act]  # as qphybrid.tasks.posture_task
         target = p.kp * e - p.kd * v[self._act]
-        return (JointAccelerationTask(target, None, p.weight),)
+        return (trusted(JointAccelerationTask, target=target, joints=None, weight=p.weight, hard=False),)
 
     @staticmethod
     def _record(t: float, mode: str, d: Any, sol: Solution) -> StepRecord:

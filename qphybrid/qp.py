@@ -35,14 +35,14 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from typing import Any, TypeVar
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from formulations.assembly import Assembly
 from formulations.errors import ParameterError, ShapeError
-from qphybrid._checks import _limits_vector, _states
+from qphybrid._checks import _limits_vector, _states, trusted
 from qphybrid.assembler import Layout
 from qphybrid.command import (
     Command,
@@ -83,7 +83,6 @@ from qphybrid.terms.motion import task_kind
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.intp]
-_T = TypeVar("_T")
 
 __all__ = [
     "ELIMINATIONS",
@@ -102,13 +101,6 @@ __all__ = [
     "Weights",
     "posture_task",
 ]
-
-
-def _fast(cls: type[_T], **fields: Any) -> _T:
-    """Build a frozen dataclass without its ``__init__`` (only for trusted values on the per-step path)."""
-    obj = object.__new__(cls)
-    obj.__dict__.update(fields)
-    return obj
 
 
 class HybridQP:
@@ -383,7 +375,7 @@ class HybridQP:
         active = (tau >= self._hi_active).astype(np.int8)
         active[tau <= self._lo_active] = -1
         nz0 = lay.nz0
-        return _fast(
+        return trusted(
             Solution,
             tau=tau,
             qdd=qdd,

@@ -19,6 +19,7 @@ force ``f_cl`` in the coordinates of ``S``.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 from typing import Any, ClassVar, Literal, NamedTuple, cast
 
@@ -27,13 +28,16 @@ import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from formulations._checks import as_vector
+from formulations._linalg import spd_solve
 from formulations.assembly import Assembly
 from formulations.cooperative import check_part3_assembly
 from formulations.errors import NonFiniteError, ParameterError, ShapeError, UnknownNameError
+from formulations.grasp import grasp_matrix
+from qphybrid._checks import trusted
 from qphybrid.context import StepContext
 from qphybrid.laws.base import Demand, Law, check_same_model
 from qphybrid.laws.cooperative import internal_force_coordinates
-from qphybrid.laws.grasp_geometry import GraspGeometry, measured_wrenches, stack_wrenches
+from qphybrid.laws.grasp_geometry import GraspGeometry, internal_force_basis, measured_wrenches, stack_wrenches
 from qphybrid.laws.tangent import SURFACE_TASKS, SurfaceTangentTask, TaskLayout, exact_surface, tangent_measurement
 from qphybrid.laws.targets import ForceMotionTargets, Targets
 from qphybrid.laws.tasks import DesiredVector, OrientationTrajectory, TangentErrors, TangentTask, check_time
@@ -152,10 +156,12 @@ class SurfaceAccelerationLaw(Law):
         return self.assembly.n_actuated
 
     # ------------------------------------------------------------------ the law
-    def _evaluate(self, t: float, data: pin.Data, force: float) -> AccelerationSignals:
+    def _evaluate(self, t: float, data: pin.Data, force: float, ctx: StepContext | None = None) -> AccelerationSignals:
         model = self.assembly.model
         pin.updateFramePlacement(model, data, self.frame)
-        err, x_f = tangent_measurement(self.task, self.layout, t, self.surface, data, model, self.frame, self.frame)
+        err, x_f = tangent_measurement(
+            self.task, self.layout, t, self.surface, data, model, self.frame, self.frame, ctx
+        )
         tg = self.targets(t, err, np.array([force]), self.lambda_d(t))
         rec = _signals(t, err, np.array([force]), tg, None, x_f)
         _check_finite(rec, type(self).__name__)
@@ -176,8 +182,9 @@ class SurfaceAccelerationLaw(Law):
         """The hard tangent task and the normal force ``lambda*`` (the step's kinematics, no recomputation)."""
         t = check_time(t)
         force = m.surface_force(self.contact, type(self).__name__)
-        rec = self._evaluate(t, own_kinematics(m, self.assembly, self.data), force)
-        task = SurfaceTangentTask(self.frame_name, self.surface, self.layout, rec.xdd_t_star, hard=True)
+        data = own_kinematics(m, self.assembly, self.data)
+        rec = self._evaluate(t, data, force, m if data is m.data else None)
+        task = _tangent_task(self.frame_name, self.surface, self.layout, rec.xdd_t_star)
         return _demand(rec, (task,), rec.force_star, None)
 
     # ------------------------------------------------------------------ the interface
@@ -296,23 +303,27 @@ class CooperativeAccelerationLaw(Law):
         return self.assembly.n_actuated
 
     # ------------------------------------------------------------------ the law
-    def _evaluate(self, t: float, data: pin.Data, r: Matrix, Fs: Vector, lam: Vector) -> AccelerationSignals:
+    def _evaluate(
+        self, t: float, data: pin.Data, r: Matrix, Fs: Vector, lam: Vector, ctx: StepContext | None = None
+    ) -> AccelerationSignals:
         asm = self.assembly
         model = asm.model
         pin.updateFramePlacement(model, data, self.frame)
         pin.updateFramePlacement(model, data, asm.object_frame)
-        err, _ = tangent_measurement(self.task, self.layout, t, self.surface, data, model, self.frame, asm.object_frame)
-        Q, S = self.geometry.matrices(r)
+        err, _ = tangent_measurement(
+            self.task, self.layout, t, self.surface, data, model, self.frame, asm.object_frame, ctx
+        )
+        geo = self.geometry
+        S = internal_force_basis(r, geo.kinds, geo.planar, geo.S_ref)
         if self.F_int_d is not None:
-            terms = cast(Any, _GraspTerms(Q, S))  # internal_force_coordinates reads .Q_s and .S only
+            terms = cast(Any, _GraspTerms(grasp_matrix(r, geo.kinds), S))  # .Q_s and .S are what it reads
             f_cl_d = internal_force_coordinates(terms, self.F_int_d(t))
         else:
             assert self.f_cl_d is not None
             f_cl_d = self.f_cl_d(t)
-        F_cl_d = np.r_[f_cl_d, self.lambda_d(t)] if self.lambda_d is not None else f_cl_d
-        StS = S.T @ S
-        f_cl = np.linalg.solve(StS, S.T @ Fs)
-        F_cl = cast(Vector, np.r_[f_cl, lam] if self.m else f_cl)
+        F_cl_d = np.concatenate((f_cl_d, self.lambda_d(t))) if self.lambda_d is not None else f_cl_d
+        f_cl = spd_solve(S.T @ S, S.T @ Fs)  # (S^T S)^-1 S^T F_s, S of full column rank
+        F_cl = np.concatenate((f_cl, lam)) if self.m else f_cl
         tg = self.targets(t, err, F_cl, F_cl_d)
         rec = _signals(t, err, F_cl, tg, S @ tg.force_star[: self.m_c], None)
         _check_finite(rec, type(self).__name__)
@@ -359,13 +370,13 @@ class CooperativeAccelerationLaw(Law):
         lam = np.array([m.surface_force(0, who)]) if self.m else self._no_force
         data = own_kinematics(m, self.assembly, self.data)
         r = m.grasp_offsets[self.geometry.from_constraint] if data is m.data else self.geometry.offsets(data)
-        rec = self._evaluate(t, data, r, Fs, lam)
+        rec = self._evaluate(t, data, r, Fs, lam, m if data is m.data else None)
         task: AccelerationTask
         if self.m == 1:
             assert self.surface is not None
-            task = SurfaceTangentTask("contact0", self.surface, self.layout, rec.xdd_t_star, hard=True)
+            task = _tangent_task("contact0", self.surface, self.layout, rec.xdd_t_star)
         else:
-            task = ObjectAccelerationTask(rec.xdd_t_star, hard=True)
+            task = trusted(ObjectAccelerationTask, target=rec.xdd_t_star, rows=None, weight=1.0, hard=True)
         f_int = cast(Vector, rec.internal_wrench_star)[self.geometry.to_qp]
         return _demand(rec, (task,), rec.force_star[self.m_c :] if self.m else None, f_int)
 
@@ -392,6 +403,13 @@ class CooperativeAccelerationLaw(Law):
         """Forget the last record; ``e_F`` back to ``e_F0``."""
         self._last = None
         self.targets.reset()
+
+
+def _tangent_task(frame: str, surface: Any, layout: TaskLayout, target: Vector) -> SurfaceTangentTask:
+    """The hard tangent task of a checked target (the checks of ``SurfaceTangentTask`` passed at construction)."""
+    return trusted(
+        SurfaceTangentTask, frame=frame, surface=surface, layout=layout, target=target, weight=1.0, hard=True
+    )
 
 
 def _signals(
@@ -427,5 +445,5 @@ class _GraspTerms(NamedTuple):
 def _check_finite(rec: AccelerationSignals, who: str) -> None:
     for name in ("xdd_t_star", "force_star"):
         value = getattr(rec, name)
-        if not np.all(np.isfinite(value)):
+        if not math.isfinite(value @ value) and not np.all(np.isfinite(value)):
             raise NonFiniteError(f"{who} produced a non-finite {name} {value.tolist()} at t={rec.t}")

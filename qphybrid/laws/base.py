@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from formulations.errors import ParameterError, ShapeError, UnknownNameError
+from qphybrid._checks import trusted
 from qphybrid.command import Command
 
 if TYPE_CHECKING:
@@ -88,12 +89,17 @@ class Demand(NamedTuple):
         """
         if realization == "torque":
             return Command(tau=self.tau)
-        return Command(
+        # the law checked its targets: build the command without the checks of Command.__init__
+        return trusted(
+            Command,
             tasks=(*self.tasks, *extra),
             lam=self.lam,
+            lam_weight=1.0,
             lam_hard=self.lam is not None,
             f_int=self.f_int,
-            f_int_weight=weights.internal,
+            f_int_weight=float(weights.internal),
+            tau=None,
+            tau_weight=1.0,
         )
 
     def soft_command(self, weights: SoftWeights, extra: tuple[AccelerationTask, ...] = ()) -> Command | None:

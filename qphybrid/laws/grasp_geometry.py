@@ -7,7 +7,9 @@ for any number of joints, and :func:`stack_wrenches` reads measured wrenches int
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
+from typing import cast
 
 import numpy as np
 import pinocchio as pin
@@ -39,19 +41,21 @@ def internal_force_basis(r: Matrix, kinds: Sequence[str], planar: bool, S_ref: M
     choice open, line 2160) and defined for any number of arm joints.
     """
     kinds = list(kinds)
-    Q = grasp_matrix(r, kinds)
-    d_o, n = Q.shape
     if all(k == "weld" for k in kinds):
+        d_o = 3 if planar else 6
+        n = d_o * len(kinds)
         S = np.zeros((n, n - d_o))
-        for i in range(1, len(kinds)):
-            cols = slice((i - 1) * d_o, i * d_o)
-            S[:d_o, cols] = -grasp_matrix(r[i] - r[0], ["weld"])
-            S[i * d_o : (i + 1) * d_o, cols] = np.eye(d_o)
+        if len(kinds) > 1:
+            Qd = grasp_matrix(r[1:] - r[0], kinds[1:])  # [Q(r_2 - r_1) ... Q(r_v - r_1)], one call
+            np.negative(Qd, out=S[:d_o])
+            S[d_o:] = np.eye(n - d_o)
         return S
     if planar and kinds == ["point", "point"]:
         delta = r[1] - r[0]
         u = delta / float(np.linalg.norm(delta))
         return np.r_[-u, u][:, None]
+    Q = grasp_matrix(r, kinds)
+    n = Q.shape[1]
     if S_ref is None:
         raise ParameterError(
             f"grasps {kinds}: the internal-force basis needs a reference (S_ref = null_space(Q_s) at a reference "
@@ -128,6 +132,13 @@ def stack_wrenches(geometry: GraspGeometry, wrenches: Mapping[str, ArrayLike] | 
     ``[f_x, f_y, tau_z]``; a point grasp its force), as :func:`qphybrid.laws.stack_grasp_wrenches`.
     """
     if isinstance(wrenches, Mapping):
+        try:  # the common case: float64 vectors of the full size (the plant's), all finite
+            parts = [cast(Vector, wrenches[arm])[:d] for arm, d in zip(geometry.arms, geometry.d_g, strict=True)]
+            F = np.concatenate(parts)
+            if F.dtype == np.float64 and F.shape == (geometry.n_rows,) and math.isfinite(F @ F):
+                return F
+        except (KeyError, TypeError, ValueError, IndexError):
+            pass  # the checks below name what is wrong
         out = []
         full = 3 if geometry.planar else 6
         for arm, d in zip(geometry.arms, geometry.d_g, strict=True):
@@ -154,7 +165,9 @@ def measured_wrenches(geometry: GraspGeometry, m: StepContext, who: str) -> Vect
         return Fs
     to_qp = geometry.to_qp
     Fq = Fs[to_qp]
-    Fq = Fq - m.internal_projector(None) @ Fq + m.internal_projector(m.internal_metric) @ Fq
+    F_o = m.grasp_matrix @ Fq  # Q^+ Q F + P_W F = F + (Q^+ - Q_W^+) Q F
+    Fq += m.generalized_inverse(None) @ F_o
+    Fq -= m.generalized_inverse(m.internal_metric) @ F_o
     out = np.empty_like(Fs)
     out[to_qp] = Fq
     return out

@@ -25,6 +25,7 @@ from formulations._checks import as_vector
 from formulations.assembly import Assembly
 from formulations.errors import ParameterError
 from formulations.surfaces import Surface
+from qphybrid.context import StepContext
 from qphybrid.laws.tasks import TangentErrors, TangentTask
 from qphybrid.tasks import AccelerationTask, TaskContext, TaskRows
 
@@ -151,11 +152,9 @@ class SurfaceTangentTask(AccelerationTask):
         """The task's rows at the state of ``ctx`` (frame Jacobian, classical drift, surface curvature)."""
         model, data = ctx.model, ctx.data
         fid = ctx.frame_id(self.frame)
-        J6 = pin.getFrameJacobian(model, data, fid, LWA)  # also updates data.oMf[fid]
+        J6 = pin.getFrameJacobian(model, data, fid, LWA)
         acc = pin.getFrameClassicalAcceleration(model, data, fid, LWA).vector
-        p = data.oMf[fid].translation
-        pdot = pin.getFrameVelocity(model, data, fid, LWA).linear
-        sp = self.surface.evaluate(p, pdot)
+        _, _, sp = ctx.surface_point(fid, self.surface)
         assert sp.tangent_jacobian is not None and sp.tangent_drift is not None  # has_tangent checked
         T = _tangent_rows(self.layout, sp.tangent_jacobian)
         drift = T @ acc
@@ -174,31 +173,39 @@ def tangent_measurement(
     model: pin.Model,
     frame: int,
     body_frame: int,
+    ctx: StepContext | None = None,
 ) -> tuple[TangentErrors, float]:
     """Tangent errors at ``t`` from the kinematics in ``data`` (placements and velocities computed).
 
     With a surface the positions are ``phi_t`` of the point ``frame`` and their rates
     ``J_t pdot``; without one the positions are the origin of ``frame``.  The orientation and
     the angular rates are those of ``body_frame``.  Returns the errors and the penetration.
+    ``ctx``: the step's context when ``data`` is its data (the surface point is then shared
+    with the QP's tangent task).
     """
-    p = data.oMf[frame].translation
-    pdot = pin.getFrameVelocity(model, data, frame, LWA).linear
     k = layout.n_positions
     x_f = 0.0
     if surface is not None:
-        sp = surface.evaluate(p, pdot)
+        if ctx is not None:
+            p, pdot, sp = ctx.surface_point(frame, surface)
+        else:
+            p = data.oMf[frame].translation
+            pdot = pin.getFrameVelocity(model, data, frame, LWA).linear
+            sp = surface.evaluate(p, pdot)
         assert sp.tangent is not None and sp.tangent_jacobian is not None
         Tj = sp.tangent_jacobian[:k]
         positions = np.asarray(sp.tangent[:k], dtype=float)
         rates = Tj[:, :2] @ pdot[:2] if layout.planar else Tj @ pdot
         x_f = -sp.value / float(np.linalg.norm(sp.gradient))
     else:
+        p = data.oMf[frame].translation
+        pdot = pin.getFrameVelocity(model, data, frame, LWA).linear
         positions = p[:k].copy()
-        rates = pdot[:k].copy()
+        rates = pdot[:k]
     omega = pin.getFrameVelocity(model, data, body_frame, LWA).angular
-    ang = omega[2:3] if layout.angular == 1 else (omega.copy() if layout.angular == 3 else np.zeros(0))
+    ang = omega[2:3] if layout.angular == 1 else (omega if layout.angular == 3 else omega[:0])
     R = data.oMf[body_frame].rotation
-    return task.errors(t, positions, R, np.r_[rates, ang]), x_f
+    return task.errors(t, positions, R, np.concatenate((rates, ang))), x_f
 
 
 def exact_surface(assembly: Assembly, contact: int) -> tuple[bool, list[str]]:

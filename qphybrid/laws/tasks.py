@@ -305,15 +305,16 @@ class TangentTask:
             xd_d, xdd_d = p.qd, p.qdd
         elif self.angular == 1:
             theta = planar_angle(R)
-            x_t = np.r_[positions, theta]
-            e_t = np.r_[positions - p.q[:k], _wrap(theta - float(p.q[k]))]
+            x_t = np.append(positions, theta)
+            e_t = np.append(positions - p.q[:k], _wrap(theta - float(p.q[k])))
             xd_d, xdd_d = p.qd, p.qdd
         else:
             assert self.orientation is not None
             o = self.orientation(t)
-            x_t = np.r_[positions, pin.log3(R)]
-            e_t = np.r_[positions - p.q, pin.log3(R @ o.R.T)]
-            xd_d, xdd_d = np.r_[p.qd, o.omega], np.r_[p.qdd, o.omega_dot]
+            cat = np.concatenate
+            x_t = cat((positions, pin.log3(R)))
+            e_t = cat((positions - p.q, pin.log3(R @ o.R.T)))
+            xd_d, xdd_d = cat((p.qd, o.omega)), cat((p.qdd, o.omega_dot))
         return TangentErrors(x_t, e_t, xd_t - xd_d, np.asarray(xd_d, dtype=float), np.asarray(xdd_d, dtype=float))
 
 

@@ -153,6 +153,7 @@ class PolynomialTrajectory:
         self.t0 = finite(t0, "t0")
         self._d1 = npoly.polyder(self.coefficients, 1, axis=0)
         self._d2 = npoly.polyder(self.coefficients, 2, axis=0)
+        self._powers = np.arange(self.coefficients.shape[0], dtype=float)
         self.hold: tuple[float, float] | None = None
         if hold is not None:
             lo, hi = finite(hold[0], "hold[0]"), finite(hold[1], "hold[1]")
@@ -196,12 +197,9 @@ class PolynomialTrajectory:
         return int(self.coefficients.shape[1])
 
     def _poly(self, t: float) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-        s = t - self.t0
-        return (
-            np.asarray(npoly.polyval(s, self.coefficients), dtype=float).reshape(self.dim),
-            np.asarray(npoly.polyval(s, self._d1), dtype=float).reshape(self.dim),
-            np.asarray(npoly.polyval(s, self._d2), dtype=float).reshape(self.dim),
-        )
+        s = np.power(t - self.t0, self._powers)  # [1, s, s^2, ...]
+        n = s.size
+        return s @ self.coefficients, s[: max(n - 1, 1)] @ self._d1, s[: max(n - 2, 1)] @ self._d2
 
     def __call__(self, t: float) -> TrajectoryPoint:
         """``(q_d, qd_d, qdd_d)`` at ``t`` (held constant outside ``hold`` if given)."""

@@ -11,7 +11,7 @@ r"""Force terms of the per-step QP: surface-force targets, internal-wrench targe
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -87,6 +87,8 @@ class InternalForce(Term):
         self.W_int = qp.W_int  # None: Moore-Penrose
         self.W = qp.W  # the wrench metric's W (None for "torque")
         self.w_ls = qp.w_ls
+        self._ix: tuple[IntArray, IntArray] | None = None
+        self._idx: IntArray | None = None
 
     def shape(self, qp: HybridQP, command: Command) -> Shape:
         return Shape()
@@ -99,4 +101,8 @@ class InternalForce(Term):
         c = -2.0 * wi * (P_int.T @ f_star)
         if self.W is not None:  # the load-sharing piece centred on f*: (F - f*)^T W (F - f*)
             c -= 2.0 * self.w_ls * (self.W @ f_star)
-        w.cost_lam(2.0 * wi * (P_int.T @ P_int), c, self.rows)
+        if self._ix is None:
+            idx = np.arange(w.elim.lam.start, w.elim.lam.stop)[self.rows]
+            self._ix, self._idx = cast(tuple[IntArray, IntArray], np.ix_(idx, idx)), idx
+        w.P[self._ix] += 2.0 * wi * (P_int.T @ P_int)
+        w.q[self._idx] += c

@@ -51,9 +51,23 @@ class ConstraintConsistency(Term):
         w.eq_qdd(ctx.J, rhs)
 
 
+_ARM_COLUMNS: dict[int, tuple[IntArray, int, bool]] = {}
+
+
 def arm_columns(cols: IntArray, n_arm: int) -> bool:
-    """``cols`` are distinct arm joints (indices below ``n_arm``): a joint task the QP puts on ``z`` directly."""
-    return bool(cols.size and int(cols.max()) < n_arm and np.unique(cols).size == cols.size)
+    """``cols`` are distinct arm joints (indices below ``n_arm``): a joint task the QP puts on ``z`` directly.
+
+    Remembered per array object (a posture task passes the same index array every step).
+    """
+    hit = _ARM_COLUMNS.get(id(cols))
+    if hit is not None and hit[0] is cols and hit[1] == n_arm:
+        return hit[2]
+    ok = bool(cols.size and int(cols.max()) < n_arm and np.unique(cols).size == cols.size)
+    if not cols.flags.writeable:
+        if len(_ARM_COLUMNS) > 64:
+            _ARM_COLUMNS.clear()
+        _ARM_COLUMNS[id(cols)] = (cols, n_arm, ok)
+    return ok
 
 
 def task_kind(rows: TaskRows, task: AccelerationTask, n_arm: int, nv: int) -> tuple[str, int]:
