@@ -32,6 +32,7 @@ from numpy.typing import ArrayLike, NDArray
 from formulations._checks import as_spd, as_vector, positive
 from formulations.arms import TOOL_FRAME
 from formulations.errors import ConstraintViolationError, ParameterError, ShapeError, UnknownNameError
+from formulations.limits import JointLimits, finite_bounds
 from formulations.surfaces import Surface
 
 SEP = "/"
@@ -61,12 +62,16 @@ class Arm:
 
     ``base`` is the placement of the arm's root in the world (``oMbase``).
     ``tool_frame`` names the end-effector frame of ``model`` used by grasps.
+    ``actuated`` names the joints of ``model`` that have motors (default: every
+    joint with a velocity coordinate; a mimic joint has none); the others are
+    passive, and the assembly's ``S`` and ``actuated_v`` leave them out.
     """
 
     model: pin.Model
     name: str
     base: pin.SE3 = field(default_factory=pin.SE3.Identity)
     tool_frame: str = TOOL_FRAME
+    actuated: Sequence[str] | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.model, pin.Model):
@@ -76,6 +81,19 @@ class Arm:
         if not self.model.existFrame(self.tool_frame):
             raise UnknownNameError("frame", self.tool_frame, [f.name for f in self.model.frames])
         object.__setattr__(self, "base", _as_se3(self.base, f"Arm {self.name!r} base"))
+        movable = [str(self.model.names[j]) for j in range(1, self.model.njoints) if self.model.joints[j].nv > 0]
+        if self.actuated is None:
+            object.__setattr__(self, "actuated", tuple(movable))
+            return
+        if isinstance(self.actuated, str):
+            raise ParameterError(f"Arm {self.name!r}: actuated must be a sequence of joint names, got {self.actuated!r}")
+        names = tuple(self.actuated)
+        for n in names:
+            if n not in movable:
+                raise UnknownNameError(f"movable joint of arm {self.name!r}", n, movable)
+        if len(set(names)) != len(names):
+            raise ParameterError(f"Arm {self.name!r}: actuated names a joint twice: {list(names)}")
+        object.__setattr__(self, "actuated", tuple(n for n in movable if n in names))
 
 
 @dataclass(frozen=True)
@@ -193,7 +211,7 @@ class Assembly:
     object_q, object_v:
         slices of the object's coordinates (empty slices without an object).
     actuated_v:
-        indices of the actuated velocity coordinates (all arm joints).
+        indices of the actuated velocity coordinates (each arm's ``actuated`` joints, default all).
     S:
         the actuation selection matrix, ``tau_full = S.T @ tau``.
     planar:
@@ -239,15 +257,16 @@ class Assembly:
     # ------------------------------------------------------------------ building
     def _build_model(self) -> pin.Model:
         model = pin.Model()
-        model.name = "assembly"
-        model.gravity = pin.Motion(self.arms[0].model.gravity)
+        gravity = pin.Motion(self.arms[0].model.gravity)
         for arm in self.arms:
-            if not np.allclose(arm.model.gravity.vector, model.gravity.vector):
+            if not np.allclose(arm.model.gravity.vector, gravity.vector):
                 raise ParameterError(
                     f"arm {arm.name!r} has gravity {arm.model.gravity.linear} but arm {self.arms[0].name!r} has "
-                    f"{model.gravity.linear}; all arms must share one gravity"
+                    f"{gravity.linear}; all arms must share one gravity"
                 )
-            self._append_arm(model, arm)
+            model = self._append_arm(model, arm)
+        model.name = "assembly"
+        model.gravity = gravity
         if self.obj is not None:
             self._append_object(model, self.obj)
         for k, contact in enumerate(self.contacts):
@@ -259,38 +278,17 @@ class Assembly:
         return model
 
     @staticmethod
-    def _append_arm(model: pin.Model, arm: Arm) -> None:
-        src = arm.model
-        joint_map = {0: 0}
+    def _append_arm(model: pin.Model, arm: Arm) -> pin.Model:
+        """``model`` with ``arm`` appended at its base, every joint and frame prefixed ``"<arm>/"``.
+
+        ``pin.appendModel`` keeps the limits, inertias and armature and remaps mimic joints.
+        """
+        src = pin.Model(arm.model)
         for j in range(1, src.njoints):
-            jm = src.joints[j]
-            placement = src.jointPlacements[j]
-            if src.parents[j] == 0:
-                placement = arm.base * placement
-            vs, nv, qs, nq = jm.idx_v, jm.nv, jm.idx_q, jm.nq
-            jid = model.addJoint(
-                joint_map[src.parents[j]],
-                jm,
-                placement,
-                f"{arm.name}{SEP}{src.names[j]}",
-                np.asarray(src.lowerEffortLimit[vs : vs + nv]),
-                np.asarray(src.upperEffortLimit[vs : vs + nv]),
-                np.asarray(src.lowerVelocityLimit[vs : vs + nv]),
-                np.asarray(src.upperVelocityLimit[vs : vs + nv]),
-                np.asarray(src.lowerPositionLimit[qs : qs + nq]),
-                np.asarray(src.upperPositionLimit[qs : qs + nq]),
-                np.asarray(src.lowerDryFrictionLimit[vs : vs + nv]),
-                np.asarray(src.upperDryFrictionLimit[vs : vs + nv]),
-                np.asarray(src.damping[vs : vs + nv]),
-            )
-            model.appendBodyToJoint(jid, src.inertias[j], pin.SE3.Identity())
-            model.armature[model.joints[jid].idx_v : model.joints[jid].idx_v + nv] = src.armature[vs : vs + nv]
-            joint_map[j] = jid
+            src.names[j] = f"{arm.name}{SEP}{src.names[j]}"
         for f in src.frames:
-            if f.parentJoint == 0 and f.name == "universe":
-                continue
-            placement = f.placement if f.parentJoint != 0 else arm.base * f.placement
-            model.addFrame(pin.Frame(f"{arm.name}{SEP}{f.name}", joint_map[f.parentJoint], placement, f.type))
+            f.name = f"{arm.name}{SEP}{f.name}"
+        return pin.appendModel(model, src, 0, arm.base)
 
     def _append_object(self, model: pin.Model, obj: RigidObject) -> None:
         if obj.planar:
@@ -326,8 +324,13 @@ class Assembly:
             first = model.joints[model.getJointId(f"{arm.name}{SEP}{arm.model.names[1]}")]
             self.arm_q[arm.name] = slice(first.idx_q, first.idx_q + arm.model.nq)
             self.arm_v[arm.name] = slice(first.idx_v, first.idx_v + arm.model.nv)
-        n_act = sum(a.model.nv for a in self.arms)
-        self.actuated_v: NDArray[np.intp] = np.arange(n_act)
+        act = []
+        for arm in self.arms:
+            for name in arm.actuated or ():
+                j = model.joints[model.getJointId(f"{arm.name}{SEP}{name}")]
+                act.extend(range(j.idx_v, j.idx_v + j.nv))
+        self.actuated_v: NDArray[np.intp] = np.array(sorted(act), dtype=np.intp)
+        n_act = int(self.actuated_v.size)
         if self.obj is not None:
             oj = model.joints[model.getJointId(self.obj.name)]
             self.object_q = slice(oj.idx_q, oj.idx_q + oj.nq)
@@ -393,6 +396,39 @@ class Assembly:
     def effort_limits(self) -> NDArray[np.float64]:
         """Upper effort limits of the actuated joints (the arms' own, in arm order)."""
         return np.asarray(self.model.upperEffortLimit, dtype=float)[self.actuated_v].copy()
+
+    def joint_limits(self, *, include_passive: bool = False) -> JointLimits:
+        """Position, velocity and effort limits of the actuated joints, by name (:class:`JointLimits`).
+
+        Entries follow :attr:`actuated_v`; with ``include_passive`` the arms'
+        unactuated joints follow them (effort 0).  The object's joint has none.
+        """
+        model = self.model
+        act = set(self.actuated_v.tolist())
+        rows: list[tuple[str, int, int, bool]] = []
+        for arm in self.arms:
+            for j in range(1, arm.model.njoints):
+                jid = model.getJointId(f"{arm.name}{SEP}{arm.model.names[j]}")
+                jm = model.joints[jid]
+                for k in range(jm.nv):
+                    iq = jm.idx_q + k if jm.nq == jm.nv else -1
+                    rows.append((str(model.names[jid]), jm.idx_v + k, iq, jm.idx_v + k in act))
+        order = {v: i for i, v in enumerate(self.actuated_v.tolist())}
+        rows.sort(key=lambda r: (not r[3], order.get(r[1], r[1])))
+        if not include_passive:
+            rows = [r for r in rows if r[3]]
+        q_index = np.array([r[2] for r in rows], dtype=np.intp)
+        v_index = np.array([r[1] for r in rows], dtype=np.intp)
+        lo_all, hi_all = finite_bounds(model.lowerPositionLimit, model.upperPositionLimit)
+        has_q = q_index >= 0
+        lower = np.full(len(rows), -np.inf)
+        upper = np.full(len(rows), np.inf)
+        lower[has_q], upper[has_q] = lo_all[q_index[has_q]], hi_all[q_index[has_q]]
+        velocity = np.asarray(model.upperVelocityLimit, dtype=float)[v_index].copy()
+        velocity[~(velocity > 0.0)] = np.inf
+        actuated = np.array([r[3] for r in rows], dtype=bool)
+        effort = np.where(actuated, np.asarray(model.upperEffortLimit, dtype=float)[v_index], 0.0)
+        return JointLimits(tuple(r[0] for r in rows), v_index, q_index, lower, upper, velocity, effort, actuated)
 
     def grasp_offsets(self, data: pin.Data, q: ArrayLike) -> NDArray[np.float64]:
         """The seed's ``r_i = p_i - p_c`` (world frame), CoM to grasp point, one row per grasp.

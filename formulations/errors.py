@@ -69,8 +69,20 @@ class ConstraintViolationError(QPHybridError, ValueError):
     """A state is off the constraint manifold beyond tolerance, or cannot be projected onto it."""
 
 
+class JointLimitError(QPHybridError, ValueError):
+    """A configuration (or velocity) puts joints beyond their limits.
+
+    ``violations`` lists them (:class:`formulations.limits.LimitViolation`: joint, kind, value, limit).
+    """
+
+    def __init__(self, message: str, violations: Iterable[object] = ()) -> None:
+        super().__init__(message)
+        self.violations = list(violations)
+
+
 __all__ = [
     "ConstraintViolationError",
+    "JointLimitError",
     "ModelLoadError",
     "NonFiniteError",
     "NotSPDError",
