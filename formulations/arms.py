@@ -9,14 +9,18 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from os import PathLike
 from pathlib import Path
+from xml.etree import ElementTree
 
 import numpy as np
 import pinocchio as pin
 
-from formulations._checks import as_vector, positive
-from formulations.errors import ModelLoadError, ParameterError, UnknownNameError
+from formulations._checks import as_vector, finite, positive
+from formulations.errors import ModelLoadError, NotSPDError, ParameterError, UnknownNameError
+from formulations.limits import finite_bounds
 
 TOOL_FRAME = "tool"
+#: The robot descriptions shipped with qphybrid (no meshes).
+DATA_DIR = Path(__file__).resolve().parent / "data"
 
 
 def planar_two_link(
@@ -171,25 +175,45 @@ def from_urdf(
     *,
     locked_joints: Sequence[str] | Mapping[str, float] = (),
     tool_frame: str | None = None,
+    srdf: str | PathLike[str] | None = None,
+    mimic: bool = True,
 ) -> pin.Model:
-    """Load any URDF (no meshes needed) and lock the named joints.
+    """Load any URDF (no meshes needed), check its inertias, and lock the named joints.
 
-    ``locked_joints`` is a sequence of joint names (locked at 0, or at the
-    joint's neutral value) or a mapping ``name -> value``.  If ``tool_frame``
-    names a frame of the URDF, a frame ``"tool"`` is added at the same place,
-    so the rest of qphybrid finds the end effector by one name.
+    - ``locked_joints``: joint names (locked at :func:`neutral_configuration`, so
+      at an SRDF's ``"default"`` posture if given) or a mapping ``name -> value``.
+      Locking a joint that other joints mimic locks those too.
+    - ``tool_frame``: a frame of the URDF; a frame ``"tool"`` is added at the
+      same place, so the rest of qphybrid finds the end effector by one name.
+    - ``srdf``: an SRDF whose ``group_state`` s become
+      ``model.referenceConfigurations`` (``"default"``, ``"ready"``, ...;
+      ``pin.loadReferenceConfigurations``), reduced with the locked joints.
+    - ``mimic``: a ``<mimic>`` joint follows its leader (``pin.buildModelFromUrdf(...,
+      mimic=True)``: no coordinate of its own); False makes it an independent joint.
+
+    Raises :class:`ModelLoadError` (no such file, unparsable), :class:`ParameterError`
+    or :class:`NotSPDError` naming the link (negative mass, an inertia that is not
+    positive semi-definite or breaks the triangle inequality), :class:`UnknownNameError`
+    (joint, frame), :class:`NonFiniteError` / :class:`ShapeError` (a locked value).
     """
+    if path is None or not isinstance(path, str | PathLike):
+        raise ModelLoadError(f"the URDF path must be a file path (str or os.PathLike), got {path!r}")
     path = Path(path)
     if not path.is_file():
         raise ModelLoadError(f"URDF file not found: {str(path)!r}")
+    check_urdf_inertias(path)
     try:
-        model = pin.buildModelFromUrdf(str(path))
+        model = pin.buildModelFromUrdf(str(path), mimic=bool(mimic))
     except (RuntimeError, ValueError) as exc:
         raise ModelLoadError(f"could not parse URDF {str(path)!r}: {exc}") from exc
+    if srdf is not None:
+        load_reference_postures(model, srdf)
     joint_names = [str(n) for n in model.names][1:]
+    if isinstance(locked_joints, str):
+        raise ParameterError(f"locked_joints must be a sequence of joint names or a mapping, got {locked_joints!r}")
     values = dict(locked_joints) if isinstance(locked_joints, Mapping) else dict.fromkeys(locked_joints, None)
     if values:
-        q_ref = pin.neutral(model)
+        q_ref = neutral_configuration(model)
         ids = []
         for name, value in values.items():
             if not model.existJointName(name):
@@ -198,9 +222,10 @@ def from_urdf(
             if value is not None:
                 if model.joints[jid].nq != 1:
                     raise ParameterError(f"locked joint {name!r} has nq={model.joints[jid].nq}; give no value for it")
-                q_ref[model.joints[jid].idx_q] = float(value)
+                q_ref[model.joints[jid].idx_q] = finite(value, f"value of locked joint {name!r}")
             ids.append(jid)
-        model = pin.buildReducedModel(model, ids, q_ref)
+        followers = [int(f) for lead, f in zip(model.mimicked_joints, model.mimicking_joints, strict=True) if lead in ids]
+        model = pin.buildReducedModel(model, sorted(set(ids + followers)), q_ref)
     if tool_frame is not None:
         if not model.existFrame(tool_frame):
             raise UnknownNameError("frame", tool_frame, [f.name for f in model.frames])
@@ -209,11 +234,113 @@ def from_urdf(
     return model
 
 
+def panda7(*, fingers: bool = False) -> pin.Model:
+    """The shipped ``data/panda7.urdf``: the Franka Panda's kinematics and limits, approximate inertias.
+
+    A 7-DoF arm (joint, velocity and effort limits of the real one; see the
+    file's header for the sources) with a two-finger hand whose second finger
+    mimics the first.  ``fingers=False`` (default) locks the fingers at the
+    SRDF's ``"default"`` opening; the tool frame is the hand's centre point
+    ``"tcp"``; ``data/panda7.srdf`` supplies the ``"default"`` and ``"ready"``
+    postures.
+    """
+    locked = () if fingers else ("finger_joint1",)
+    return from_urdf(
+        DATA_DIR / "panda7.urdf", locked_joints=locked, tool_frame="tcp", srdf=DATA_DIR / "panda7.srdf"
+    )
+
+
+def check_urdf_inertias(path: str | PathLike[str]) -> None:
+    """Reject a URDF link whose ``<inertial>`` is not physical, naming the link.
+
+    The mass must be finite and >= 0; the inertia matrix (about the CoM) must be
+    finite, positive semi-definite (a point mass has zero inertia) and satisfy the
+    triangle inequality ``I_xx + I_yy >= I_zz`` (and cyclic) of every rigid body.
+    """
+    try:
+        root = ElementTree.parse(path).getroot()
+    except ElementTree.ParseError as exc:
+        raise ModelLoadError(f"could not parse URDF {str(path)!r}: {exc}") from exc
+    for link in root.iter("link"):
+        name = link.get("name", "?")
+        inertial = link.find("inertial")
+        if inertial is None:
+            continue
+        mass_el, inertia_el = inertial.find("mass"), inertial.find("inertia")
+        if mass_el is not None:
+            mass = _urdf_number(mass_el.get("value"), f"mass of link {name!r}")
+            if mass < 0.0:
+                raise ParameterError(f"link {name!r} has a negative mass {mass:g} kg in {str(path)!r}")
+        if inertia_el is None:
+            continue
+        c = {k: _urdf_number(inertia_el.get(k, "0"), f"{k} of link {name!r}") for k in _INERTIA_KEYS}
+        inertia = np.array(
+            [[c["ixx"], c["ixy"], c["ixz"]], [c["ixy"], c["iyy"], c["iyz"]], [c["ixz"], c["iyz"], c["izz"]]]
+        )
+        scale = max(1e-12, float(np.abs(inertia).max()))
+        eig = np.linalg.eigvalsh(inertia)
+        if eig[0] < -1e-9 * scale or np.any(eig.sum() - 2.0 * eig < -1e-9 * scale):
+            raise NotSPDError(
+                f"link {name!r} has a non-physical inertia in {str(path)!r}: principal moments {eig.tolist()} "
+                "(they must be >= 0 and each at most the sum of the other two)"
+            )
+
+
+_INERTIA_KEYS = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+
+
+def _urdf_number(text: str | None, name: str) -> float:
+    try:
+        return finite(float(text) if text is not None else float("nan"), name)
+    except ValueError as exc:
+        raise ModelLoadError(f"{name} must be a number, got {text!r}") from exc
+
+
+def load_reference_postures(model: pin.Model, srdf: str | PathLike[str]) -> None:
+    """Read the SRDF's ``group_state`` s into ``model.referenceConfigurations`` (``pin.loadReferenceConfigurations``)."""
+    if srdf is None or not isinstance(srdf, str | PathLike) or not Path(srdf).is_file():
+        raise ModelLoadError(f"SRDF file not found: {srdf!r}")
+    try:
+        pin.loadReferenceConfigurations(model, str(srdf), False)
+    except (RuntimeError, ValueError) as exc:
+        raise ModelLoadError(f"could not read the reference postures of SRDF {str(srdf)!r}: {exc}") from exc
+
+
+def reference_posture(model: pin.Model, name: str) -> np.ndarray:
+    """The reference configuration ``name`` of ``model`` (e.g. an SRDF's ``"default"`` or ``"ready"``)."""
+    if name not in model.referenceConfigurations:
+        raise UnknownNameError("reference posture", name, [str(e.key()) for e in model.referenceConfigurations])
+    return np.array(model.referenceConfigurations[name], dtype=float)
+
+
+#: Reference postures tried by :func:`neutral_configuration`, in order.
+REFERENCE_POSTURES = ("neutral", "default", "ready")
+
+
 def neutral_configuration(model: pin.Model) -> np.ndarray:
-    """The model's ``"neutral"`` reference configuration if stored, else ``pin.neutral(model)``."""
-    if "neutral" in model.referenceConfigurations:
-        return np.array(model.referenceConfigurations["neutral"], dtype=float)
-    return pin.neutral(model)
+    """A posture within the joint limits to start from.
+
+    The first stored reference configuration of :data:`REFERENCE_POSTURES`
+    (``"neutral"``; an SRDF's ``"default"`` or ``"ready"``), else
+    ``pin.neutral(model)``; a joint outside its position limits is then put at
+    the middle of its range (``pin.neutral`` puts the Panda's joint 4, range
+    ``[-3.07, -0.07]``, at 0).
+    """
+    for name in REFERENCE_POSTURES:
+        if name in model.referenceConfigurations:
+            q = np.array(model.referenceConfigurations[name], dtype=float)
+            break
+    else:
+        q = np.asarray(pin.neutral(model), dtype=float)
+    lo, hi = finite_bounds(model.lowerPositionLimit, model.upperPositionLimit)
+    for j in range(1, model.njoints):
+        jm = model.joints[j]
+        if jm.nq != 1 or jm.nv != 1:
+            continue
+        i = jm.idx_q
+        if (q[i] < lo[i] or q[i] > hi[i]) and np.isfinite(lo[i]) and np.isfinite(hi[i]):
+            q[i] = 0.5 * (lo[i] + hi[i])
+    return q
 
 
 def effort_limits(model: pin.Model) -> np.ndarray:

@@ -529,42 +529,13 @@ class Assembly:
         ``max_step`` per coordinate per iteration, applied with
         ``pin.integrate`` (the object is a free-flyer).  Raises
         :class:`ConstraintViolationError` with the final residual if it does
-        not converge.
+        not converge.  It knows no joint limits:
+        :func:`formulations.closure.closed_configuration` is the same iteration
+        within them.
         """
-        from formulations.dynamics import constraint_jacobian, constraint_residual
+        from formulations.closure import project_onto_constraints
 
-        x = as_vector(q, self.nq, "q").copy()
-        if self.n_constraints == 0:
-            return x
-        w = np.ones(self.nv) if weights is None else as_vector(weights, self.nv, "weights")
-        if np.any(w <= 0):
-            raise ParameterError(f"weights must be > 0, got {w}")
-        data = self.create_data()
-        winv = 1.0 / w
-        res = constraint_residual(self, data, x)
-        for _ in range(max_iter):
-            if np.linalg.norm(res, np.inf) <= tol:
-                return x
-            J = constraint_jacobian(self, data, x)
-            JW = J * winv
-            A = JW @ J.T + 1e-12 * np.eye(J.shape[0])
-            dq = -winv * (J.T @ np.linalg.solve(A, res))
-            # a trust region keeps far starts from wandering through many turns of a joint
-            step, base = min(1.0, max_step / max(float(np.abs(dq).max()), 1e-300)), np.linalg.norm(res)
-            while True:
-                x_new = np.asarray(pin.integrate(self.model, x, step * dq), dtype=float)
-                res_new = constraint_residual(self, data, x_new)
-                if np.linalg.norm(res_new) < base or step < 1e-4:
-                    break
-                step *= 0.5
-            x, res = x_new, res_new
-        if np.linalg.norm(res, np.inf) <= tol:
-            return x
-        raise ConstraintViolationError(
-            f"could not close the constraints: |residual|_inf = {np.linalg.norm(res, np.inf):.3e} after "
-            f"{max_iter} iterations (blocks: {[b.name for b in self.constraint_blocks]}); start closer to a "
-            "feasible configuration"
-        )
+        return project_onto_constraints(self, q, tol=tol, max_iter=max_iter, weights=weights, max_step=max_step)
 
     def project_velocity(self, q: ArrayLike, v: ArrayLike, *, metric: ArrayLike | None = None) -> NDArray[np.float64]:
         """The velocity closest to ``v`` (in the ``metric`` norm, default identity) with ``J_c(q) v = 0``."""

@@ -69,6 +69,27 @@ class ConstraintViolationError(QPHybridError, ValueError):
     """A state is off the constraint manifold beyond tolerance, or cannot be projected onto it."""
 
 
+class ClosureError(ConstraintViolationError):
+    """The closed-chain inverse kinematics could not close every grasp and contact (within the joint limits).
+
+    ``residual`` maps each constraint to its final ``|Phi|_inf``; ``at_limits`` names the joints held at a
+    limit; ``violations`` lists what a closure without limits from the same start would break.
+    """
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        residual: dict[str, float],
+        at_limits: Iterable[str] = (),
+        violations: Iterable[object] = (),
+    ) -> None:
+        super().__init__(message)
+        self.residual = dict(residual)
+        self.at_limits = list(at_limits)
+        self.violations = list(violations)
+
+
 class JointLimitError(QPHybridError, ValueError):
     """A configuration (or velocity) puts joints beyond their limits.
 
@@ -81,6 +102,7 @@ class JointLimitError(QPHybridError, ValueError):
 
 
 __all__ = [
+    "ClosureError",
     "ConstraintViolationError",
     "JointLimitError",
     "ModelLoadError",

@@ -1,73 +1,124 @@
 """Ready-made assemblies: the seed's planar wall task and cooperative arms carrying a box.
 
-All are built in code (no downloads, no meshes).  Each ``*_q`` helper returns a
-configuration on the constraint manifold.
+All are built in code (no downloads, no meshes) from the built-in arms, or from any arm
+(``arm=``: a ``pin.Model`` or a URDF path) through :mod:`formulations.scenes`.  Each ``*_q``
+helper returns a configuration on the constraint manifold and within the joint limits.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 import pinocchio as pin
+from numpy.typing import ArrayLike
 
-from formulations.arms import planar_two_link, spatial_arm
+from formulations.arms import neutral_configuration, planar_two_link, spatial_arm
 from formulations.assembly import Arm, Assembly, Contact, Grasp, RigidObject
+from formulations.closure import closed_configuration
 from formulations.errors import ParameterError
+from formulations.scenes import ArmSource, load_arm, two_arm_box
 from formulations.surfaces import Plane, wall_x
 
 _rot = pin.utils.rotate
 #: Initial guesses of each built-in spatial arm's posture for the box scenes, and where the box is held.
 BOX_POSTURE = {7: (-0.6, 0.5, 0.0, -1.5, 0.0, -0.6, 0.0), 6: (-0.6, 0.3, 1.5, 0.0, -0.3, 0.0)}
 BOX_POSITION = (0.45, 0.0, 0.4)
+#: The reference configuration of an arm model that :func:`two_arms_box_q` starts from, when stored.
+POSTURE_KEY = "box"
+#: Base placements ``(left, right)``: the built-in arms' (the right arm turned about z, the seed scenario's
+#: calibration) and any other arm's (both facing +x, the box in front of them: the right arm of the first
+#: layout reaches behind itself, beyond the joint range of a Panda).
+BUILTIN_BASES = (pin.SE3(np.eye(3), np.array([0.0, 0.55, 0.0])), pin.SE3(_rot("z", np.pi), np.array([0.0, -0.55, 0.0])))
+FACING_BASES = (pin.SE3(np.eye(3), np.array([0.0, 0.55, 0.0])), pin.SE3(np.eye(3), np.array([0.0, -0.55, 0.0])))
 
 
-def two_arms_box(ndof: int = 7, surfaces: Sequence[Contact] = (), *, mass: float = 2.0) -> Assembly:
-    """Two spatial arms facing each other across y, welded to the side faces of a 0.3 x 0.3 x 0.2 m box."""
-    arms = [
-        Arm(spatial_arm(ndof), "left", pin.SE3(np.eye(3), np.array([0.0, 0.55, 0.0]))),
-        Arm(spatial_arm(ndof), "right", pin.SE3(_rot("z", np.pi), np.array([0.0, -0.55, 0.0]))),
-    ]
-    box = RigidObject.box(mass, [0.3, 0.3, 0.2])
-    grasps = [
-        # tool z axes point into the box faces
-        Grasp("left", pin.SE3(_rot("x", np.pi / 2), np.array([0.0, 0.15, 0.0]))),
-        Grasp("right", pin.SE3(_rot("x", -np.pi / 2), np.array([0.0, -0.15, 0.0]))),
-    ]
-    return Assembly(arms, box, grasps, surfaces)
+def _arm(arm: ArmSource | None, ndof: int, tool_frame: str) -> tuple[pin.Model, str]:
+    """The arm model and its tool frame: the built-in ``spatial_arm(ndof)`` (with its box posture) or ``arm``."""
+    if arm is None:
+        return spatial_arm(ndof), "tool"
+    model = load_arm(arm, tool_frame=None if tool_frame == "tool" or isinstance(arm, pin.Model) else tool_frame)
+    return model, tool_frame if isinstance(arm, pin.Model) else "tool"
 
 
-def two_arms_box_q(assembly: Assembly) -> np.ndarray:
-    """A closed, well-conditioned configuration of :func:`two_arms_box`, within the joint limits.
+def two_arms_box(
+    ndof: int = 7,
+    surfaces: Sequence[Contact] = (),
+    *,
+    mass: float = 2.0,
+    arm: ArmSource | None = None,
+    tool_frame: str = "tool",
+    bases: tuple[pin.SE3, pin.SE3] | None = None,
+) -> Assembly:
+    """Two arms across y, welded to the side faces of a 0.3 x 0.3 x 0.2 m box (:func:`formulations.scenes.two_arm_box`).
 
-    The box is held at :data:`BOX_POSITION`; the arms start from :data:`BOX_POSTURE` and are projected
-    onto the grasps with the object kept (nearly) fixed.
+    ``arm``: a ``pin.Model``, a URDF path (its frame ``tool_frame`` becomes the
+    tool), or None for the built-in ``spatial_arm(ndof)``.  ``bases``: the two
+    base placements, default :data:`BUILTIN_BASES` for the built-in arm and
+    :data:`FACING_BASES` for any other.
     """
-    posture = BOX_POSTURE[assembly.arms[0].model.nq]
-    q0 = assembly.configuration({"left": posture, "right": posture}, object_pose=np.array(BOX_POSITION))
-    weights = np.ones(assembly.nv)
-    weights[assembly.object_v] = 1e6
-    return assembly.project(q0, weights=weights)
+    model, tool = _arm(arm, ndof, tool_frame)
+    left, right = bases if bases is not None else (BUILTIN_BASES if arm is None else FACING_BASES)
+    box = RigidObject.box(mass, [0.3, 0.3, 0.2])
+    return two_arm_box(
+        model, model, box, left_base=left, right_base=right, half_width=0.15, surfaces=surfaces, tool_frame=tool
+    )
 
 
-def two_arms_box_on_table(ndof: int = 7, *, mass: float = 2.0) -> Assembly:
+def scene_posture(model: pin.Model) -> np.ndarray:
+    """The posture :func:`two_arms_box_q` starts an arm from.
+
+    Its ``"box"`` reference configuration if stored; :data:`BOX_POSTURE` for a built-in
+    ``spatial_arm``; else :func:`~formulations.arms.neutral_configuration` (an SRDF's ``"default"``).
+    """
+    if POSTURE_KEY in model.referenceConfigurations:
+        return np.array(model.referenceConfigurations[POSTURE_KEY], dtype=float)
+    if model.name == f"spatial_arm_{model.nq}dof" and model.nq in BOX_POSTURE:
+        return np.array(BOX_POSTURE[model.nq], dtype=float)
+    return neutral_configuration(model)
+
+
+def two_arms_box_q(assembly: Assembly, posture: Mapping[str, ArrayLike] | None = None) -> np.ndarray:
+    """A closed configuration of :func:`two_arms_box` with the box at :data:`BOX_POSITION`, within the joint limits.
+
+    The closed-chain inverse kinematics (:func:`formulations.closure.closed_configuration`) starts
+    each arm from ``posture[arm]`` or :func:`scene_posture` (:data:`BOX_POSTURE` for the built-in
+    arms, an SRDF's ``"default"`` for a URDF) and holds the box fixed; it raises
+    :class:`~formulations.errors.ClosureError` naming the joints if the grasps cannot close within
+    the limits.
+    """
+    start = {a.name: scene_posture(a.model) for a in assembly.arms}
+    start.update({k: np.asarray(v, dtype=float) for k, v in (posture or {}).items()})
+    return closed_configuration(assembly, start, np.array(BOX_POSITION))
+
+
+def two_arms_box_on_table(
+    ndof: int = 7,
+    *,
+    mass: float = 2.0,
+    arm: ArmSource | None = None,
+    tool_frame: str = "tool",
+    bases: tuple[pin.SE3, pin.SE3] | None = None,
+) -> Assembly:
     """:func:`two_arms_box` with the box's bottom centre held on a table (the plane through it)."""
-    probe = two_arms_box(ndof, mass=mass)
+    kw = dict(mass=mass, arm=arm, tool_frame=tool_frame, bases=bases)
+    probe = two_arms_box(ndof, **kw)  # type: ignore[arg-type]
     data = probe.create_data()
     q = two_arms_box_q(probe)
     pin.framesForwardKinematics(probe.model, data, q)
     height = float(data.oMf[probe.object_frame].translation[2]) - 0.1
     table = Plane([0.0, 0.0, 1.0], height, name="table")
-    return two_arms_box(ndof, [Contact(table, "object", np.array([0.0, 0.0, -0.1]))], mass=mass)
+    return two_arms_box(ndof, [Contact(table, "object", np.array([0.0, 0.0, -0.1]))], **kw)  # type: ignore[arg-type]
 
 
-def three_arms_object() -> Assembly:
-    """Three 7-DoF arms at 120 degrees, welded around a 3 kg body."""
+def three_arms_object(arm: ArmSource | None = None, *, tool_frame: str = "tool") -> Assembly:
+    """Three arms (built-in 7-DoF by default) at 120 degrees, welded around a 3 kg body."""
+    model, tool = _arm(arm, 7, tool_frame)
     arms, grasps = [], []
     for k in range(3):
         yaw = 2 * np.pi * k / 3
         base = pin.SE3(_rot("z", yaw + np.pi), _rot("z", yaw) @ np.array([0.65, 0.0, 0.0]))
-        arms.append(Arm(spatial_arm(7), f"arm{k}", base))
+        arms.append(Arm(model, f"arm{k}", base, tool))
         offset = _rot("z", yaw) @ np.array([0.15, 0.0, 0.0])
         grasps.append(Grasp(f"arm{k}", pin.SE3(_rot("z", yaw) @ _rot("y", np.pi / 2), offset)))
     return Assembly(arms, RigidObject(3.0, np.diag([0.03, 0.03, 0.04])), grasps)
