@@ -182,7 +182,7 @@ def test_pose_and_acceleration_parameters(ndof):
 
 def test_an_unreachable_point_is_a_row_with_its_error():
     row = load_point({"x": 2.5, "ndof": 6})
-    assert row["error"].startswith("ConstraintViolationError") and np.isnan(row["left_fz"]) and not row["feasible"]
+    assert row["error"].startswith("ClosureError") and np.isnan(row["left_fz"]) and not row["feasible"]
 
 
 # --------------------------------------------------------------------------- executors

@@ -45,9 +45,11 @@ import pinocchio as pin
 from numpy.typing import NDArray
 
 from formulations.arms import spatial_arm
-from formulations.assembly import Arm, Assembly, Grasp, RigidObject
+from formulations.assembly import Assembly, RigidObject
+from formulations.closure import closed_configuration
 from formulations.errors import ParameterError, UnknownNameError
 from formulations.grasp import grasp_matrix, virtual_inertia
+from formulations.scenes import two_arm_box
 
 Array = NDArray[np.float64]
 
@@ -180,20 +182,17 @@ def _assembly(spec: SceneSpec, s: float, asymmetry: float | None = None) -> Asse
     """The assembly of ``spec`` in ``s`` units per metre (``asymmetry`` overrides the spec's)."""
     e = spec.asymmetry if asymmetry is None else asymmetry
     w = spec.half_width
-    arms = [
-        Arm(_arm_models(spec.ndof, spec.left_effort, s), "left", pin.SE3(np.eye(3), s * np.array([0.0, BASE_Y, 0.0]))),
-        Arm(
-            _arm_models(spec.ndof, spec.right_effort, s), "right", pin.SE3(np.eye(3), s * np.array([0.0, -BASE_Y, 0.0]))
-        ),
-    ]
     box = RigidObject.box(spec.payload, [BOX_DEPTH, 2.0 * w, BOX_HEIGHT])
-    obj = RigidObject(spec.payload, spec.inertia_scale * s * s * box.inertia)
-    grasps = [
-        # tool z axes point into the box faces; the CoM (the object frame's origin) is e from the grasp centre
-        Grasp("left", pin.SE3(_rot("x", np.pi / 2), s * np.array([0.0, w - e, 0.0]))),
-        Grasp("right", pin.SE3(_rot("x", -np.pi / 2), s * np.array([0.0, -w - e, 0.0]))),
-    ]
-    return Assembly(arms, obj, grasps)
+    # the CoM (the object frame's origin) is e from the grasp centre
+    return two_arm_box(
+        _arm_models(spec.ndof, spec.left_effort, s),
+        _arm_models(spec.ndof, spec.right_effort, s),
+        RigidObject(spec.payload, spec.inertia_scale * s * s * box.inertia),
+        left_base=s * np.array([0.0, BASE_Y, 0.0]),
+        right_base=s * np.array([0.0, -BASE_Y, 0.0]),
+        half_width=s * w,
+        offset=s * e,
+    )
 
 
 def _object_pose(kin: tuple[int, float, float, float, float, float, float], e: float) -> pin.SE3:
@@ -210,8 +209,9 @@ def closed_posture(kin: tuple[int, float, float, float, float, float, float]) ->
     ``kin`` is :meth:`SceneSpec.kinematics`.  The arms start from :data:`POSTURE`
     (mirrored for the right arm) with the object at the default pose, and
     follow the object to the asked pose in steps of at most ``0.05`` m or rad,
-    each projected onto the grasps with the object held (nearly) fixed, so
-    nearby poses land on the same branch of the inverse kinematics.
+    each closed with the object held fixed and the joints within their limits
+    (:func:`formulations.closure.closed_configuration`), so nearby poses land
+    on the same branch of the inverse kinematics.
     """
     ndof, w = kin[0], kin[1]
     spec = SceneSpec(ndof=ndof, half_width=w)
@@ -220,16 +220,12 @@ def closed_posture(kin: tuple[int, float, float, float, float, float, float]) ->
     right = left.copy()
     right[list(_Z_JOINTS[ndof])] *= -1.0
     start = SceneSpec(ndof=ndof, half_width=w).kinematics()
-    weights = np.ones(asm.nv)
-    weights[asm.object_v] = 1e6
-    q = asm.configuration({"left": left, "right": right}, object_pose=_object_pose(start, 0.0))
-    q = asm.project(q, weights=weights)
+    q = closed_configuration(asm, {"left": left, "right": right}, _object_pose(start, 0.0))
     a, b = np.array(start[2:]), np.array(kin[2:])
     n_steps = max(1, math.ceil(float(np.abs(b - a).max()) / _STEP))
     for k in range(1, n_steps + 1):
         target = (ndof, w, *(a + (b - a) * k / n_steps))
-        q[asm.object_q] = pin.SE3ToXYZQUAT(_object_pose(target, 0.0))
-        q = asm.project(q, weights=weights)
+        q = closed_configuration(asm, q, _object_pose(target, 0.0))
     arm_q = np.concatenate([q[asm.arm_q[name]] for name in ARMS])
     return tuple(float(v) for v in arm_q)
 
@@ -240,7 +236,7 @@ def build_scene(spec: SceneSpec) -> Scene:
 
     Raises:
         ParameterError, UnknownNameError: a bad spec.
-        ConstraintViolationError: the pose is out of the arms' reach.
+        ClosureError: the pose is out of the arms' reach within their joint limits.
     """
     s = spec.scale
     asm = _assembly(spec, s)
@@ -249,9 +245,7 @@ def build_scene(spec: SceneSpec) -> Scene:
     pose = _object_pose(spec.kinematics(), spec.asymmetry)
     pose_s = pin.SE3(pose.rotation, s * pose.translation)
     q = asm.configuration({"left": posture[:n], "right": posture[n:]}, object_pose=pose_s)
-    weights = np.ones(asm.nv)
-    weights[asm.object_v] = 1e6
-    q = asm.project(q, tol=1e-12 * s, weights=weights)  # already closed up to round-off
+    q = closed_configuration(asm, q, pose_s, tol=1e-12 * s)  # already closed up to round-off
     data = asm.create_data()
     offsets = asm.grasp_offsets(data, q) / s
     limits = {name: np.asarray(asm.effort_limits()[asm.arm_v[name]], dtype=float) / (s * s) for name in ARMS}
