@@ -121,6 +121,7 @@ from sim.disturbances import Disturbance, evaluate_checked
 from sim.errors import OffManifoldError, PlantStateError, SimulationDivergedError, StepSizeWarning
 from sim.integrators import METHODS, RK4, Method, has_lie_joints, semi_implicit_euler_step
 from sim.kkt import KKT, SCHUR_REGULARIZATION, Evaluation
+from sim.limits import JointLimitEvent, JointLimitMonitor, LimitReport
 from sim.numerics import FloatArray, Guard, UnstableError, as_slice, finite_vec
 from sim.projection import project_position, project_velocity
 from sim.stability import Mode, estimate_modes, stable_step, warn_step_size
@@ -266,6 +267,9 @@ class Plant:
         self._forces_time = math.nan
         self.events: list[ContactEvent] = []
         self.last_events: list[ContactEvent] = []
+        self._limit_watch = JointLimitMonitor(assembly.joint_limits(include_passive=True))
+        self.limit_events: list[JointLimitEvent] = []
+        self.last_limit_events: list[JointLimitEvent] = []
         if q0 is not None:
             self.reset(q0, v0)
         elif v0 is not None:
@@ -339,6 +343,8 @@ class Plant:
     ) -> PlantState:
         """Start from ``(t, q, v)`` (``v`` defaults to zero); clears events and force records.
 
+        A joint already beyond a limit is a joint-limit event at ``t`` (:attr:`limit_events`).
+
         The state must be on the constraint manifold: ``|Phi(q)|_inf <= tol`` and
         ``|J_c v|_inf <= tol`` (and unit quaternions), else
         :class:`OffManifoldError` says how far off it is.  ``project=True``
@@ -405,6 +411,8 @@ class Plant:
         state = self.state
         self.events = []
         self.last_events = []
+        self.limit_events = self._limit_watch.reset(t0, state.q, state.v)
+        self.last_limit_events = list(self.limit_events)
         self._lam = np.zeros(self._nc)
         self._elastic_f = np.zeros(len(self._elastic))
         self._forces_time = math.nan
@@ -498,7 +506,8 @@ class Plant:
         """Advance one step ``dt`` with ``tau`` held constant (zero-order hold), then project onto the manifold.
 
         Updates :attr:`state`, the constraint forces (:attr:`last_grasp_wrenches`,
-        :attr:`last_surface_forces`) and the contact events.  Raises
+        :attr:`last_surface_forces`), the contact events and the joint-limit
+        crossings (:attr:`last_limit_events`, :attr:`joint_limit_report`).  Raises
         :class:`SimulationDivergedError` if anything becomes NaN or inf.
         """
         state = self.state
@@ -519,6 +528,14 @@ class Plant:
             self.last_events = self._contacts.events(t, t_new, T0.pen, T1.pen)
             self.events.extend(self.last_events)
         self._set_state(t_new, q, v)
+        self.last_limit_events = self._limit_watch.update(t, t_new, state.q, state.v, q, v)
+        if self.last_limit_events:
+            self.limit_events.extend(self.last_limit_events)
+
+    @property
+    def joint_limit_report(self) -> LimitReport:
+        """Every joint that crossed a position or velocity limit since :meth:`reset` (see :mod:`sim.limits`)."""
+        return self._limit_watch.report
 
     def _run_checked(self, fun: Any, args: tuple[Any, ...], t: float, names: tuple[str, ...]) -> Any:
         """Run ``fun(*args)`` on the fast path; on a non-finite result re-run it with checks and raise a named error.
@@ -714,6 +731,8 @@ __all__: Sequence[str] = [
     "SCHUR_REGULARIZATION",
     "ConstraintRows",
     "ContactEvent",
+    "JointLimitEvent",
+    "LimitReport",
     "Mode",
     "OffManifoldError",
     "Plant",

@@ -25,7 +25,17 @@ from typing import Any
 
 import numpy as np
 
-from sim.runlog import Array, check_out_dir, closed_loop, figure_setup, print_table, rms, save_npz, validate_name
+from sim.runlog import (
+    Array,
+    ScenarioError,
+    check_out_dir,
+    closed_loop,
+    figure_setup,
+    print_table,
+    rms,
+    save_npz,
+    validate_name,
+)
 
 __all__ = ["COOP", "COOPERATIVE_LAWS", "LOAD_SHARING", "run_cooperative"]
 
@@ -60,16 +70,27 @@ def _box_start(asm: Any, q: Array) -> tuple[Array, Array]:
     return x_t0, data.oMf[asm.object_frame].rotation.copy()
 
 
-def _build(law: str, solver: str, load_sharing: str) -> tuple[Any, Any, Array, int]:
-    """``(controller, true assembly, q0, ndof)`` of one law."""
+def _build(law: str, solver: str, load_sharing: str, robot: str | None = None) -> tuple[Any, Any, Array, int, Any]:
+    """``(controller, true assembly, q0, ndof, torque limits)`` of one law, on the built-in arms or ``robot``."""
     from qphybrid import CooperativeAccelerationLaw, HybridController
     from qphybrid.laws import ConstantOrientation, CooperativeRobustAdaptive, PolynomialTrajectory
     from qphybrid.realization import GraspGeometry
     from sim.scenes import two_arms_box_on_table, two_arms_box_q
 
     ndof = 7 if law == "computed_torque" else 6
-    true = two_arms_box_on_table(ndof, mass=COOP["mass"])
+    arm = None
+    tau_limit: Any = COOP["tau_limit"]
+    if robot is not None:
+        from formulations.robots import load_robot
+
+        arm = load_robot(robot)
+        if law != "computed_torque" and arm.nv != 6:
+            raise ScenarioError(f"--law {law} needs 6-DoF arms (the square J_c of eq 37); --robot {robot} has {arm.nv}")
+        ndof = arm.nv
+    true = two_arms_box_on_table(ndof, mass=COOP["mass"], arm=arm)
     q0 = two_arms_box_q(true)
+    if robot is not None:
+        tau_limit = true.effort_limits()  # the URDF's
     x_t0, R0 = _box_start(true, q0)
     traj = PolynomialTrajectory.rest_to_rest(
         x_t0, x_t0 + np.asarray(COOP["stroke"]), COOP["t_move"], t_start=COOP["t_start"]
@@ -85,10 +106,10 @@ def _build(law: str, solver: str, load_sharing: str) -> tuple[Any, Any, Array, i
         nominal = true
         ctl = CooperativeAccelerationLaw(nominal, traj, **common, **COOP["computed_torque"])
     else:
-        nominal = two_arms_box_on_table(ndof, mass=COOP["nominal_mass"])
+        nominal = two_arms_box_on_table(ndof, mass=COOP["nominal_mass"], arm=arm)
         ctl = CooperativeRobustAdaptive(nominal, traj, **common, **COOP["robust_adaptive"])
-    ctrl = HybridController(nominal, ctl, solver=solver, load_sharing=load_sharing, torque_limits=COOP["tau_limit"])
-    return ctrl, true, q0, ndof
+    ctrl = HybridController(nominal, ctl, solver=solver, load_sharing=load_sharing, torque_limits=tau_limit)
+    return ctrl, true, q0, ndof, tau_limit
 
 
 class _Recorder:
@@ -104,12 +125,14 @@ class _Recorder:
         self.squeeze.append(0.5 * float(w["right"][1] - w["left"][1]))
 
 
-def _summary(name: str, H: dict[str, Array], rec: _Recorder, wall_time: float, ndof: int) -> dict[str, str]:
+def _summary(
+    name: str, H: dict[str, Array], rec: _Recorder, wall_time: float, ndof: int, tau_limit: Any
+) -> dict[str, str]:
     e = np.linalg.norm(H["error"][:, :2], axis=1)
     table = np.asarray(rec.table)
     squeeze = np.asarray(rec.squeeze)
     bound = H["limit_bound"].any(axis=1)
-    util = np.abs(H["tau"]) / COOP["tau_limit"]
+    util = np.abs(H["tau"]) / tau_limit
     return {
         "law": f"{name} ({ndof}-DoF)",
         "e_t final [mm]": f"{1e3 * e[-1]:.3g}",
@@ -125,10 +148,10 @@ def _summary(name: str, H: dict[str, Array], rec: _Recorder, wall_time: float, n
     }
 
 
-def _figures(out: Path, runs: dict[str, tuple[dict[str, Array], _Recorder, int]]) -> list[Path]:
+def _figures(out: Path, runs: dict[str, tuple[dict[str, Array], _Recorder, int]], tau_limit: Any) -> list[Path]:
     plt = figure_setup()
     files = []
-    lim = COOP["tau_limit"]
+    lim = float(np.max(tau_limit))
     for name, (H, rec, ndof) in runs.items():
         t = H["t"]
         bound = H["limit_bound"].any(axis=1)
@@ -163,12 +186,12 @@ def _figures(out: Path, runs: dict[str, tuple[dict[str, Array], _Recorder, int]]
                 ls="-" if j < half else ":",
                 label=f"joint {j % half + 1}" if j < half else None,
             )
-        ax[1, 0].axhline(lim, color="r", lw=1.2, label=f"limit $\\pm${lim:g} N m")
+        ax[1, 0].axhline(lim, color="r", lw=1.2, label=f"{'largest ' if np.ndim(tau_limit) else ''}limit $\\pm${lim:g} N m")
         ax[1, 0].axhline(-lim, color="r", lw=1.2)
         ax[1, 0].set(title="Joint torques (solid: left arm, dotted: right)", ylabel="torque [N m]", xlabel="time [s]")
         ax[1, 0].set_ylim(-1.45 * lim, 1.15 * lim)
         ax[1, 0].legend(loc="lower center", ncol=4, fontsize=7)
-        util = np.abs(H["tau"]) / lim
+        util = np.abs(H["tau"]) / tau_limit
         ax[1, 1].plot(t, util[:, :half].max(axis=1), color="C0", label="left arm, max over joints")
         ax[1, 1].plot(t, util[:, half:].max(axis=1), color="C1", label="right arm, max over joints")
         ax[1, 1].axhline(1.0, color="r", lw=1.2, label="limit")
@@ -208,8 +231,14 @@ def run_cooperative(
     dt: float = 1e-3,
     duration: float = 2.0,
     progress: bool = True,
+    robot: str | None = None,
 ) -> dict[str, Any]:
     """Run the cooperative scenario for ``law`` (one of :data:`COOPERATIVE_LAWS` or ``"all"``).
+
+    ``robot`` (a name of :data:`formulations.robots.ROBOTS`, e.g. ``"panda"``, ``"ur5"``; the
+    first two need ``pip install 'qphybrid[robots]'``) replaces the built-in arms: their URDF
+    effort limits replace ``tau_limit``, the closed start comes from the closed-chain inverse
+    kinematics within their joint limits, and the plant reports any joint-limit crossing.
 
     Writes ``cooperative_<law>.npz`` (the controller history, keys with ``.`` as ``__``, plus the
     plant-measured ``table_force`` and ``squeeze``) and ``cooperative.png`` (computed torque) /
@@ -241,8 +270,11 @@ def run_cooperative(
         )
     runs: dict[str, tuple[dict[str, Array], _Recorder, int]] = {}
     rows, files, total = [], [], 0.0
+    tau_limit: Any = COOP["tau_limit"]
     for name in laws:
-        ctrl, true, q0, ndof = _build(name, solver, load_sharing)
+        ctrl, true, q0, ndof, tau_limit = _build(name, solver, load_sharing, robot)
+        if robot is not None:
+            print(f"  arms: two {robot} ({ndof} joints), effort limits {np.round(tau_limit[:ndof], 1).tolist()} N m")
         plant = Plant(true, dt)
         plant.reset(q0)
         rec = _Recorder()
@@ -250,11 +282,12 @@ def run_cooperative(
         total += wt
         H = ctrl.history.arrays()
         runs[name] = (H, rec, ndof)
-        rows.append(_summary(name, H, rec, wt, ndof))
+        rows.append(_summary(name, H, rec, wt, ndof, tau_limit))
+        print(f"  {name}: {plant.joint_limit_report.summary()}")
         log = dict(H, table_force=np.asarray(rec.table), squeeze=np.asarray(rec.squeeze))
         files.append(save_npz(out / f"cooperative_{name}.npz", log))
     print_table("results:", rows)
-    files += _figures(out, runs)
+    files += _figures(out, runs, tau_limit)
     for f in files:
         print(f"wrote {f}")
     return {"rows": rows, "histories": {k: v[0] for k, v in runs.items()}, "files": files, "wall_time": total}

@@ -30,6 +30,10 @@ def _run(args: argparse.Namespace) -> int:
             validate_name("law", args.law, (*COOPERATIVE_LAWS, "all"))
         validate_name("solver", args.solver, available_solvers())
         validate_name("load-sharing metric", args.load_sharing, LOAD_SHARING)
+        if getattr(args, "robot", None) is not None:
+            from formulations.robots import ROBOTS
+
+            validate_name("robot", args.robot, tuple(ROBOTS))
         if not (args.dt > 0.0) or (args.duration is not None and not (args.duration > 0.0)):
             raise ScenarioError(f"--dt and --duration must be positive, got {args.dt} and {args.duration}")
         out = args.out if args.out is not None else f"out/{scenario}"
@@ -45,7 +49,7 @@ def _run(args: argparse.Namespace) -> int:
                 print("note: --load-sharing has no effect on the wall scenario (one arm)")
             run_wall(out, **kw)
         else:
-            run_cooperative(out, load_sharing=args.load_sharing, **kw)
+            run_cooperative(out, load_sharing=args.load_sharing, robot=args.robot, **kw)
     except QPHybridError as exc:
         return fail(f"{type(exc).__name__}: {exc}")
     return 0
@@ -55,7 +59,8 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     """Add ``run`` with ``wall`` and ``cooperative`` (and their common options) to ``subparsers``.
 
     Options: ``--solver NAME`` (``available_solvers()``), ``--load-sharing METRIC``, ``--dt``,
-    ``--duration``, ``--out`` (default ``out/<scenario>``), ``--law``, ``--no-progress``.  Returns the
+    ``--duration``, ``--out`` (default ``out/<scenario>``), ``--law``, ``--no-progress``, and for
+    ``cooperative`` ``--robot NAME`` (:data:`formulations.robots.ROBOTS`).  Returns the
     ``run`` parser.  The handler is ``args.func(args) -> exit code``.
     """
     run = subparsers.add_parser("run", help="closed-loop scenarios of the seed: wall (Part II), cooperative (Part III)")
@@ -83,5 +88,13 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
         p.add_argument("--duration", type=float, default=None, help=f"simulated time [s] (default {duration})")
         p.add_argument("--out", default=None, help=f"output directory (default out/{name})")
         p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
+        if name == "cooperative":
+            p.add_argument(
+                "--robot",
+                default=None,
+                metavar="NAME",
+                help="arms from a robot description: panda, ur5 (pip install 'qphybrid[robots]') or the shipped "
+                "panda7 (default: the built-in arms)",
+            )
         p.set_defaults(func=_run, scenario=name)
     return run
