@@ -443,14 +443,25 @@ class Assembly:
         out = np.array(rows).reshape(-1, 3)
         return out[:, :2] if self.planar else out
 
-    def rigid_constraint_models(self) -> list[pin.RigidConstraintModel]:
-        """The grasps as Pinocchio ``RigidConstraintModel`` s, for ``pin.constraintDynamics`` as a reference.
+    def rigid_constraint_models(
+        self, q: ArrayLike | None = None, *, surfaces: bool = False
+    ) -> list[pin.RigidConstraintModel]:
+        """The rigid constraints as Pinocchio ``RigidConstraintModel`` s, for ``pin.constraintDynamics`` as a reference.
 
         A weld is ``CONTACT_6D`` and a point grasp ``CONTACT_3D``, between the
         tool frame (joint 1) and the object's grasp frame (joint 2), expressed
-        ``LOCAL``.  Surfaces are not included (Pinocchio has no 1-D surface
-        constraint).  In planar scenes the out-of-plane rows are identically
+        ``LOCAL``.  In planar scenes the out-of-plane rows are identically
         zero, so use ``pin.ProximalSettings`` with ``mu > 0``.
+
+        ``surfaces=True`` adds the rigid surface contacts, anchored at ``q``:
+        one ``CONTACT_3D`` per contact point (contacts at the same point of the
+        same body share it), between the point (joint 1) and the world point
+        where it is at ``q`` (joint 2 = 0), expressed ``LOCAL``.  Pinocchio has
+        no 1-D constraint, so this holds the point in all three directions,
+        while a surface contact of the assembly constrains only the normal
+        (Part II eq 9b): the two agree where three orthogonal planes hold one
+        point, or where nothing else moves the point along the surface.  Named
+        after its contacts, ``"contact0+contact1"``.
         """
         out = []
         for b in self.constraint_blocks:
@@ -468,6 +479,30 @@ class Assembly:
                 pin.ReferenceFrame.LOCAL,
             )
             cm.name = b.name
+            out.append(cm)
+        if not surfaces:
+            return out
+        if q is None:
+            raise ParameterError("rigid_constraint_models(surfaces=True) needs q, where the contact points are anchored")
+        data = self.create_data()
+        pin.framesForwardKinematics(self.model, data, as_vector(q, self.nq, "q"))
+        points: list[tuple[int, pin.SE3, list[str]]] = []
+        for b in self.constraint_blocks:
+            if b.kind != "surface":
+                continue
+            f = self.model.frames[b.frame_a]
+            for joint, placement, names in points:
+                if joint == f.parentJoint and np.allclose(placement.translation, f.placement.translation, atol=1e-12):
+                    names.append(b.name)
+                    break
+            else:
+                points.append((f.parentJoint, f.placement, [b.name]))
+        for joint, placement, names in points:
+            world = data.oMi[joint] * placement
+            cm = pin.RigidConstraintModel(
+                pin.ContactType.CONTACT_3D, self.model, joint, placement, 0, world, pin.ReferenceFrame.LOCAL
+            )
+            cm.name = "+".join(names)
             out.append(cm)
         return out
 
