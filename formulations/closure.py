@@ -135,7 +135,7 @@ def closed_configuration(
         Where the arms start: ``{arm name: joint vector}`` (arms not named start
         from :func:`~formulations.arms.neutral_configuration`), a full
         configuration (size ``nq``), or None (every arm from its neutral one).
-        Joints outside their limits are first moved inside them.  With
+        A joint outside its limits starts at the middle of its range.  With
         redundant arms the solution is the closure nearest the posture along
         the Gauss-Newton path, so the posture picks the branch.
     object_pose:
@@ -167,7 +167,7 @@ def closed_configuration(
     limits = assembly.joint_limits(include_passive=True)
     q0 = _start(assembly, posture, object_pose)
     if within_limits:
-        q0 = limits.clip(q0, margin)
+        q0 = limits.into_range(q0, margin)
     winv = np.ones(assembly.nv)
     if object_pose is not None:
         winv[assembly.object_v] = 0.0

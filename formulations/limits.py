@@ -99,13 +99,19 @@ class JointLimits:
         if bad:
             raise JointLimitError(f"{what} is outside the joint limits: " + "; ".join(b.describe() for b in bad), bad)
 
-    def clip(self, q: ArrayLike, margin: float = 0.0) -> NDArray[np.float64]:
-        """``q`` with every bounded joint moved inside ``[lower + m, upper - m]`` (``m`` at most a quarter range)."""
+    def into_range(self, q: ArrayLike, margin: float = 0.0) -> NDArray[np.float64]:
+        """``q`` with every bounded joint inside ``[lower + m, upper - m]`` (``m`` at most a quarter range).
+
+        A joint outside its limits goes to the middle of its range (a start away
+        from the bound it broke); one inside but nearer a bound than ``m`` goes to ``m``.
+        """
         out = np.array(q, dtype=float)
         has = (self.q_index >= 0) & np.isfinite(self.lower) & np.isfinite(self.upper)
         idx = self.q_index[has]
-        m = np.minimum(margin, 0.25 * (self.upper[has] - self.lower[has]))
-        out[idx] = np.clip(out[idx], self.lower[has] + m, self.upper[has] - m)
+        lo, hi = self.lower[has], self.upper[has]
+        m = np.minimum(margin, 0.25 * (hi - lo))
+        x = out[idx]
+        out[idx] = np.where((x < lo) | (x > hi), 0.5 * (lo + hi), np.clip(x, lo + m, hi - m))
         return out
 
 
