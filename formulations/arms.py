@@ -224,7 +224,9 @@ def from_urdf(
                     raise ParameterError(f"locked joint {name!r} has nq={model.joints[jid].nq}; give no value for it")
                 q_ref[model.joints[jid].idx_q] = finite(value, f"value of locked joint {name!r}")
             ids.append(jid)
-        followers = [int(f) for lead, f in zip(model.mimicked_joints, model.mimicking_joints, strict=True) if lead in ids]
+        followers = [
+            int(f) for lead, f in zip(model.mimicked_joints, model.mimicking_joints, strict=True) if lead in ids
+        ]
         model = pin.buildReducedModel(model, sorted(set(ids + followers)), q_ref)
     if tool_frame is not None:
         if not model.existFrame(tool_frame):
@@ -245,9 +247,7 @@ def panda7(*, fingers: bool = False) -> pin.Model:
     postures.
     """
     locked = () if fingers else ("finger_joint1",)
-    return from_urdf(
-        DATA_DIR / "panda7.urdf", locked_joints=locked, tool_frame="tcp", srdf=DATA_DIR / "panda7.srdf"
-    )
+    return from_urdf(DATA_DIR / "panda7.urdf", locked_joints=locked, tool_frame="tcp", srdf=DATA_DIR / "panda7.srdf")
 
 
 def check_urdf_inertias(path: str | PathLike[str]) -> None:
@@ -297,7 +297,7 @@ def _urdf_number(text: str | None, name: str) -> float:
 
 
 def load_reference_postures(model: pin.Model, srdf: str | PathLike[str]) -> None:
-    """Read the SRDF's ``group_state`` s into ``model.referenceConfigurations`` (``pin.loadReferenceConfigurations``)."""
+    """Read the SRDF's ``group_state`` s into ``model.referenceConfigurations`` (pin.loadReferenceConfigurations)."""
     if srdf is None or not isinstance(srdf, str | PathLike) or not Path(srdf).is_file():
         raise ModelLoadError(f"SRDF file not found: {srdf!r}")
     try:

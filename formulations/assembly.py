@@ -31,7 +31,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from formulations._checks import as_spd, as_vector, positive
 from formulations.arms import TOOL_FRAME
-from formulations.errors import ConstraintViolationError, ParameterError, ShapeError, UnknownNameError
+from formulations.errors import ParameterError, ShapeError, UnknownNameError
 from formulations.limits import JointLimits, finite_bounds
 from formulations.surfaces import Surface
 
@@ -86,7 +86,9 @@ class Arm:
             object.__setattr__(self, "actuated", tuple(movable))
             return
         if isinstance(self.actuated, str):
-            raise ParameterError(f"Arm {self.name!r}: actuated must be a sequence of joint names, got {self.actuated!r}")
+            raise ParameterError(
+                f"Arm {self.name!r}: actuated must be a sequence of joint names, got {self.actuated!r}"
+            )
         names = tuple(self.actuated)
         for n in names:
             if n not in movable:
@@ -324,7 +326,7 @@ class Assembly:
             first = model.joints[model.getJointId(f"{arm.name}{SEP}{arm.model.names[1]}")]
             self.arm_q[arm.name] = slice(first.idx_q, first.idx_q + arm.model.nq)
             self.arm_v[arm.name] = slice(first.idx_v, first.idx_v + arm.model.nv)
-        act = []
+        act: list[int] = []
         for arm in self.arms:
             for name in arm.actuated or ():
                 j = model.joints[model.getJointId(f"{arm.name}{SEP}{name}")]
@@ -483,7 +485,9 @@ class Assembly:
         if not surfaces:
             return out
         if q is None:
-            raise ParameterError("rigid_constraint_models(surfaces=True) needs q, where the contact points are anchored")
+            raise ParameterError(
+                "rigid_constraint_models(surfaces=True) needs q, where the contact points are anchored"
+            )
         data = self.create_data()
         pin.framesForwardKinematics(self.model, data, as_vector(q, self.nq, "q"))
         points: list[tuple[int, pin.SE3, list[str]]] = []

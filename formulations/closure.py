@@ -23,6 +23,7 @@ starts do not wander through turns of a joint), backtracked until
 from __future__ import annotations
 
 from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -171,7 +172,7 @@ def closed_configuration(
     winv = np.ones(assembly.nv)
     if object_pose is not None:
         winv[assembly.object_v] = 0.0
-    kw = dict(tol=tol, max_iter=int(max_iter), max_step=max_step)
+    kw: dict[str, Any] = dict(tol=tol, max_iter=int(max_iter), max_step=max_step)
     # the plain closure first: where it keeps the margin from every limit, the limits change nothing
     q_plain, res = gauss_newton(assembly, q0, winv, **kw)
     plain_closed = bool(np.linalg.norm(res, np.inf) <= tol)

@@ -28,7 +28,7 @@ _ROBOTS_DIR = "cmeel.prefix/share/example-robot-data/robots"
 INSTALL_HINT = "pip install 'qphybrid[robots]'"
 
 
-class RobotPackageMissing(ModelLoadError):
+class RobotPackageMissingError(ModelLoadError):
     """The robot-description package is not installed (the message says how to install it)."""
 
 
@@ -58,9 +58,7 @@ ROBOTS: dict[str, RobotPreset] = {
         ("panda_finger_joint1",),
     ),
     # the SRDF of the UR5 gives no posture: elbow up, the tool pointing forward
-    "ur5": RobotPreset(
-        "ur_description/urdf/ur5_robot.urdf", "tool0", posture=(0.0, -1.0, 1.5, -0.5, 1.5708, 0.0)
-    ),
+    "ur5": RobotPreset("ur_description/urdf/ur5_robot.urdf", "tool0", posture=(0.0, -1.0, 1.5, -0.5, 1.5708, 0.0)),
     "panda7": RobotPreset(
         str(DATA_DIR / "panda7.urdf"),
         "tcp",
@@ -72,14 +70,14 @@ ROBOTS: dict[str, RobotPreset] = {
 
 
 def robots_dir() -> Path:
-    """The installed package's robots folder, or :class:`RobotPackageMissing` with the install command."""
+    """The installed package's robots folder, or :class:`RobotPackageMissingError` with the install command."""
     try:
         dist = metadata.distribution(PACKAGE)
     except metadata.PackageNotFoundError:
-        raise RobotPackageMissing(f"the robot descriptions are not installed: {INSTALL_HINT}") from None
+        raise RobotPackageMissingError(f"the robot descriptions are not installed: {INSTALL_HINT}") from None
     path = Path(str(dist.locate_file(_ROBOTS_DIR)))
     if not path.is_dir():
-        raise RobotPackageMissing(
+        raise RobotPackageMissingError(
             f"{PACKAGE} {dist.version} has no robots folder at {str(path)!r}; reinstall it: {INSTALL_HINT}"
         )
     return path
@@ -111,4 +109,12 @@ def load_robot(name: str, *, fingers: bool = False) -> pin.Model:
     return model
 
 
-__all__ = ["INSTALL_HINT", "ROBOTS", "RobotPackageMissing", "RobotPreset", "load_robot", "robot_files", "robots_dir"]
+__all__ = [
+    "INSTALL_HINT",
+    "ROBOTS",
+    "RobotPackageMissingError",
+    "RobotPreset",
+    "load_robot",
+    "robot_files",
+    "robots_dir",
+]

@@ -15,6 +15,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from os import PathLike
+from typing import TypeAlias
 
 import numpy as np
 import pinocchio as pin
@@ -25,7 +26,7 @@ from formulations.assembly import Arm, Assembly, Contact, Grasp, GraspKind, Rigi
 from formulations.errors import ParameterError
 
 #: An arm: a Pinocchio model, or the path of a URDF file.
-ArmSource = pin.Model | str | PathLike[str]
+ArmSource: TypeAlias = "pin.Model | str | PathLike[str]"
 _rot = pin.utils.rotate
 
 
@@ -73,18 +74,21 @@ class Mount:
 
     def build(self) -> tuple[Arm, Grasp | None]:
         """The :class:`Arm` and its :class:`Grasp` (None without one)."""
-        extra = dict(locked_joints=self.locked_joints, srdf=self.srdf)
         if isinstance(self.arm, pin.Model):
-            model, tool = load_arm(self.arm, **extra), self.tool_frame
+            model = load_arm(self.arm, locked_joints=self.locked_joints, srdf=self.srdf)
+            tool = self.tool_frame
         else:  # from_urdf adds a "tool" frame at the named one
             named = self.tool_frame if self.tool_frame != TOOL_FRAME else None
-            model, tool = load_arm(self.arm, tool_frame=named, **extra), TOOL_FRAME
+            model = load_arm(self.arm, tool_frame=named, locked_joints=self.locked_joints, srdf=self.srdf)
+            tool = TOOL_FRAME
         arm = Arm(model, self.name, _as_se3(self.base, f"base of arm {self.name!r}"), tool, self.actuated)
         grasp = None if self.grasp is None else Grasp(self.name, self.grasp, self.grasp_kind)
         return arm, grasp
 
 
-def build_assembly(mounts: Sequence[Mount], obj: RigidObject | None = None, surfaces: Sequence[Contact] = ()) -> Assembly:
+def build_assembly(
+    mounts: Sequence[Mount], obj: RigidObject | None = None, surfaces: Sequence[Contact] = ()
+) -> Assembly:
     """The :class:`Assembly` of ``mounts`` (arms with bases and grasps), an object and surface contacts."""
     built = [m.build() for m in mounts]
     return Assembly([a for a, _ in built], obj, [g for _, g in built if g is not None], surfaces)

@@ -186,7 +186,9 @@ def _figures(out: Path, runs: dict[str, tuple[dict[str, Array], _Recorder, int]]
                 ls="-" if j < half else ":",
                 label=f"joint {j % half + 1}" if j < half else None,
             )
-        ax[1, 0].axhline(lim, color="r", lw=1.2, label=f"{'largest ' if np.ndim(tau_limit) else ''}limit $\\pm${lim:g} N m")
+        ax[1, 0].axhline(
+            lim, color="r", lw=1.2, label=f"{'largest ' if np.ndim(tau_limit) else ''}limit $\\pm${lim:g} N m"
+        )
         ax[1, 0].axhline(-lim, color="r", lw=1.2)
         ax[1, 0].set(title="Joint torques (solid: left arm, dotted: right)", ylabel="torque [N m]", xlabel="time [s]")
         ax[1, 0].set_ylim(-1.45 * lim, 1.15 * lim)

@@ -93,12 +93,12 @@ def test_scenes_from_a_model_and_from_a_urdf_path_are_the_same_and_close_within_
     table = two_arms_box_on_table(arm=panda7())
     q_t = two_arms_box_q(table)
     plant = Plant(table, 1e-3, q0=q_t)  # the plant accepts it: on the manifold, the box on the table
-    assert plant.constraint_error() [0] < 1e-10
+    assert plant.constraint_error()[0] < 1e-10
     assert plant.limit_events == []
 
 
 def test_mounts_build_any_arms_and_the_builtin_scene_is_one_call_of_the_builder():
-    left, right = face_grasps(0.15)
+    left, _ = face_grasps(0.15)
     asm = build_assembly(
         [Mount(URDF, "a", FACING_BASES[0], left, "tcp", locked_joints=["finger_joint1"]), Mount(panda7(), "b")],
         RigidObject.box(1.0, [0.3, 0.3, 0.2]),

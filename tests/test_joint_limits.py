@@ -114,7 +114,7 @@ def test_the_robot_option_says_how_to_install_a_missing_package(monkeypatch, cap
     from sim.cli import main
 
     monkeypatch.setattr(robots, "PACKAGE", "no-such-robot-package-for-qphybrid")
-    with pytest.raises(robots.RobotPackageMissing, match=r"pip install 'qphybrid\[robots\]'"):
+    with pytest.raises(robots.RobotPackageMissingError, match=r"pip install 'qphybrid\[robots\]'"):
         robots.load_robot("panda")
     assert main(["run", "cooperative", "--robot", "panda", "--out", "out/never"]) == 2
     err = capsys.readouterr().err.strip()

@@ -10,7 +10,14 @@ import pytest
 
 from formulations.arms import DATA_DIR, from_urdf, neutral_configuration, panda7, reference_posture
 from formulations.assembly import Arm, Assembly
-from formulations.errors import ModelLoadError, NonFiniteError, NotSPDError, ParameterError, ShapeError, UnknownNameError
+from formulations.errors import (
+    ModelLoadError,
+    NonFiniteError,
+    NotSPDError,
+    ParameterError,
+    ShapeError,
+    UnknownNameError,
+)
 
 RNG = np.random.default_rng(12)
 URDF = DATA_DIR / "panda7.urdf"
@@ -149,9 +156,9 @@ def _edited(tmp_path, old: str, new: str):
 
 
 def test_bad_urdf_input_gets_a_typed_error_naming_it(tmp_path):
-    with pytest.raises(ModelLoadError, match="must be a file path.*None"):
+    with pytest.raises(ModelLoadError, match=r"must be a file path.*None"):
         from_urdf(None)  # type: ignore[arg-type]
-    with pytest.raises(ModelLoadError, match="not found: '.*nowhere.urdf'"):
+    with pytest.raises(ModelLoadError, match=r"not found: '.*nowhere.urdf'"):
         from_urdf(tmp_path / "nowhere.urdf")
     with pytest.raises(ShapeError, match="value of locked joint 'finger_joint1' must be a number, got 'wide'"):
         from_urdf(URDF, locked_joints={"finger_joint1": "wide"})
