@@ -16,7 +16,7 @@ import pinocchio as pin
 
 from formulations._checks import as_vector, finite, positive
 from formulations.errors import ModelLoadError, NotSPDError, ParameterError, UnknownNameError
-from formulations.limits import finite_bounds
+from formulations.limits import finite_bounds, into_bounds
 
 TOOL_FRAME = "tool"
 #: The robot descriptions shipped with qphybrid (no meshes).
@@ -333,13 +333,9 @@ def neutral_configuration(model: pin.Model) -> np.ndarray:
     else:
         q = np.asarray(pin.neutral(model), dtype=float)
     lo, hi = finite_bounds(model.lowerPositionLimit, model.upperPositionLimit)
-    for j in range(1, model.njoints):
-        jm = model.joints[j]
-        if jm.nq != 1 or jm.nv != 1:
-            continue
-        i = jm.idx_q
-        if (q[i] < lo[i] or q[i] > hi[i]) and np.isfinite(lo[i]) and np.isfinite(hi[i]):
-            q[i] = 0.5 * (lo[i] + hi[i])
+    idx = [model.joints[j].idx_q for j in range(1, model.njoints) if model.joints[j].nq == model.joints[j].nv == 1]
+    idx = [i for i in idx if np.isfinite(lo[i]) and np.isfinite(hi[i])]
+    q[idx] = into_bounds(q[idx], lo[idx], hi[idx])
     return q
 
 

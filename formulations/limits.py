@@ -110,9 +110,15 @@ class JointLimits:
         idx = self.q_index[has]
         lo, hi = self.lower[has], self.upper[has]
         m = np.minimum(margin, 0.25 * (hi - lo))
-        x = out[idx]
-        out[idx] = np.where((x < lo) | (x > hi), 0.5 * (lo + hi), np.clip(x, lo + m, hi - m))
+        out[idx] = into_bounds(out[idx], lo, hi, m)
         return out
+
+
+def into_bounds(x: ArrayLike, lower: ArrayLike, upper: ArrayLike, margin: ArrayLike = 0.0) -> NDArray[np.float64]:
+    """``x`` inside ``[lower + margin, upper - margin]``: the middle of the range where ``x`` is outside it,
+    else clipped to the margin (finite bounds only)."""
+    x, lo, hi = np.asarray(x, dtype=float), np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
+    return np.where((x < lo) | (x > hi), 0.5 * (lo + hi), np.clip(x, lo + margin, hi - margin))
 
 
 def finite_bounds(lower: ArrayLike, upper: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -124,4 +130,4 @@ def finite_bounds(lower: ArrayLike, upper: ArrayLike) -> tuple[NDArray[np.float6
     return lo, hi
 
 
-__all__ = ["UNBOUNDED", "JointLimits", "LimitViolation", "finite_bounds"]
+__all__ = ["UNBOUNDED", "JointLimits", "LimitViolation", "finite_bounds", "into_bounds"]
