@@ -11,7 +11,9 @@ for convenience.
 from __future__ import annotations
 
 from formulations.errors import (
+    ClosureError,
     ConstraintViolationError,
+    JointLimitError,
     NonFiniteError,
     ParameterError,
     QPHybridError,
@@ -62,8 +64,10 @@ class StepSizeWarning(UserWarning):
 
 
 __all__ = [
+    "ClosureError",
     "ConstraintViolationError",
     "DisturbanceError",
+    "JointLimitError",
     "NonFiniteError",
     "OffManifoldError",
     "ParameterError",
