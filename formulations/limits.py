@@ -37,6 +37,7 @@ class LimitViolation(NamedTuple):
     limit: float
 
     def describe(self) -> str:
+        """One phrase: ``"<joint> <kind> <value> above|below its limit <limit>"``."""
         unit = "" if self.kind == "position" else "/s"
         side = "above" if self.value > self.limit else "below"
         return f"{self.joint} {self.kind} {self.value:.4g}{unit} {side} its limit {self.limit:.4g}{unit}"
