@@ -169,6 +169,10 @@ def closed_configuration(
     q0 = _start(assembly, posture, object_pose)
     if within_limits:
         q0 = limits.into_range(q0, margin)
+    if assembly.n_constraints == 0:  # nothing to close
+        if within_limits:
+            limits.check(q0, what="the configuration")
+        return q0
     winv = np.ones(assembly.nv)
     if object_pose is not None:
         winv[assembly.object_v] = 0.0

@@ -152,3 +152,12 @@ def test_every_configuration_helper_checks_the_limits():
     with pytest.raises(JointLimitError, match=r"left/joint4 position 0 above its limit -0.0698") as info:
         asm.joint_limits().check(asm.configuration(bad), what="q")
     assert [(v.joint, v.limit) for v in info.value.violations] == [("left/joint4", -0.0698)]
+
+
+def test_an_open_chain_needs_no_closure_but_gets_its_posture_moved_inside_the_limits():
+    from formulations.assembly import Arm, Assembly
+
+    asm = Assembly([Arm(panda7(), "arm")])
+    q = closed_configuration(asm, {"arm": np.zeros(7)})
+    assert q[3] == pytest.approx(0.5 * (-3.0718 - 0.0698))  # joint 4 was outside: the middle of its range
+    assert asm.joint_limits().violations(q) == []
