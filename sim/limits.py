@@ -17,7 +17,7 @@ from typing import Literal, NamedTuple
 import numpy as np
 
 from formulations.limits import JointLimits
-from sim.numerics import FloatArray
+from sim.numerics import FloatArray, as_slice
 
 Kind = Literal["position", "velocity"]
 
@@ -96,12 +96,15 @@ class JointLimitMonitor:
         self._vmax = limits.velocity[vel]
         self._pos_out = np.zeros(self._qi.size, dtype=bool)
         self._vel_out = np.zeros(self._vi.size, dtype=bool)
+        self._any_out = False
+        self._q_at, self._v_at = as_slice(self._qi), as_slice(self._vi)  # views on the fast path
         self.report = LimitReport()
 
     def reset(self, t: float, q: FloatArray, v: FloatArray) -> list[JointLimitEvent]:
         """Start a new record at ``(t, q, v)``; a joint already beyond a limit is an event at ``t``."""
         self._pos_out[:] = False
         self._vel_out[:] = False
+        self._any_out = False
         self.report = LimitReport()
         return self._update(t, t, q, v, q, v, count=False)
 
@@ -110,10 +113,11 @@ class JointLimitMonitor:
     ) -> list[JointLimitEvent]:
         """The crossings of the step from ``(t0, q0, v0)`` to ``(t1, q1, v1)``."""
         self.report.steps += 1
-        x, w = q1[self._qi], np.abs(v1[self._vi])
-        was_out = self._pos_out.any() or self._vel_out.any()
-        if not was_out and not ((x > self._hi).any() or (x < self._lo).any() or (w > self._vmax).any()):
-            return []  # the fast path: nothing beyond a limit, before or after
+        if not self._any_out:
+            x = q1[self._q_at]
+            past = np.maximum(x - self._hi, self._lo - x).max(initial=-1.0) > 0.0
+            if not past and (np.abs(v1[self._v_at]) - self._vmax).max(initial=-1.0) <= 0.0:
+                return []  # the fast path: nothing beyond a limit, before or after
         return self._update(t0, t1, q0, v0, q1, v1, count=True)
 
     def _update(
@@ -138,6 +142,7 @@ class JointLimitMonitor:
                 events, self._vel_names[k], "velocity", (t0, t1), (float(w0[k]), float(w1[k])), bound, new, count
             )
         self._vel_out = out_v
+        self._any_out = bool(out.any() or out_v.any())
         return events
 
     def _note(
