@@ -179,9 +179,11 @@ def build_parser() -> argparse.ArgumentParser:
     _add_study_parser(sub)
     from sim.reproduce_part1 import register as register_reproduce
     from sim.scenarios import register as register_scenarios
+    from sim.view.cli import register as register_view
 
     register_scenarios(sub)
     register_reproduce(sub)
+    register_view(sub)
     return parser
 
 

@@ -43,21 +43,29 @@ def check_out_dir(out_dir: str | os.PathLike[str]) -> Path:
 
 
 def closed_loop(
-    plant: Any, ctrl: Any, steps: int, *, progress: bool, desc: str, observe: Callable[[Any], None] | None = None
+    plant: Any,
+    ctrl: Any,
+    steps: int,
+    *,
+    progress: bool,
+    desc: str,
+    observe: Callable[[Any], None] | Sequence[Callable[[Any], None] | None] | None = None,
 ) -> float:
     """Run ``steps`` plant steps with the torque of ``ctrl`` held over each (forces measured one step late).
 
-    ``observe(plant)`` is called after every step (to log what the plant measured).  Returns the
-    wall time [s].  A tqdm bar is shown when ``progress``.
+    ``observe(plant)`` (or each of a sequence of observers, None entries skipped) is called after
+    every step (to log what the plant measured).  Returns the wall time [s].  A tqdm bar is shown
+    when ``progress``.
     """
     from tqdm import tqdm
 
+    observers = [f for f in (observe if isinstance(observe, Sequence) else (observe,)) if f is not None]
     t0 = time.perf_counter()
     for _ in tqdm(range(steps), desc=desc, unit="step", disable=not progress, leave=False):
         s = plant.state
         plant.step(ctrl.torques(s.t, s, forces=plant))
-        if observe is not None:
-            observe(plant)
+        for f in observers:
+            f(plant)
     return time.perf_counter() - t0
 
 

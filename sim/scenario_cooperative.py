@@ -25,9 +25,10 @@ from typing import Any
 
 import numpy as np
 
-from sim.runlog import Array, check_out_dir, closed_loop, figure_setup, print_table, rms, save_npz, validate_name
+from sim.runlog import Array, check_out_dir, closed_loop, figure_setup, print_table, rms, validate_name
+from sim.view.run import save_run, view_recorder
 
-__all__ = ["COOP", "COOPERATIVE_LAWS", "LOAD_SHARING", "run_cooperative"]
+__all__ = ["COOP", "COOPERATIVE_LAWS", "LOAD_SHARING", "run_cooperative", "view_assembly"]
 
 #: The Part III laws of the scenario.
 COOPERATIVE_LAWS: tuple[str, ...] = ("computed_torque", "robust_adaptive")
@@ -49,6 +50,13 @@ COOP: dict[str, Any] = {
 }
 
 
+def view_assembly(ndof: int, mass: float) -> Any:
+    """The true assembly of a run on ``ndof``-DoF arms with a ``mass`` kg box (to view its log)."""
+    from sim.scenes import two_arms_box_on_table
+
+    return two_arms_box_on_table(ndof, mass=mass)
+
+
 def _box_start(asm: Any, q: Array) -> tuple[Array, Array]:
     """Tangent coordinates of the box's table contact point and the box orientation at ``q``."""
     import pinocchio as pin
@@ -68,7 +76,7 @@ def _build(law: str, solver: str, load_sharing: str) -> tuple[Any, Any, Array, i
     from sim.scenes import two_arms_box_on_table, two_arms_box_q
 
     ndof = 7 if law == "computed_torque" else 6
-    true = two_arms_box_on_table(ndof, mass=COOP["mass"])
+    true = view_assembly(ndof, COOP["mass"])
     q0 = two_arms_box_q(true)
     x_t0, R0 = _box_start(true, q0)
     traj = PolynomialTrajectory.rest_to_rest(
@@ -208,12 +216,15 @@ def run_cooperative(
     dt: float = 1e-3,
     duration: float = 2.0,
     progress: bool = True,
+    html: bool = False,
 ) -> dict[str, Any]:
     """Run the cooperative scenario for ``law`` (one of :data:`COOPERATIVE_LAWS` or ``"all"``).
 
     Writes ``cooperative_<law>.npz`` (the controller history, keys with ``.`` as ``__``, plus the
     plant-measured ``table_force`` and ``squeeze``) and ``cooperative.png`` (computed torque) /
     ``cooperative_robust_adaptive.png`` under ``out_dir``; prints the numbers and a results table.
+    With ``html`` each run also records its view (:class:`sim.view.ViewRecorder`, keys ``view__*`` in
+    the npz) and writes its 3D animation ``cooperative_<law>.html``.
     Returns ``{"rows", "histories", "files", "wall_time"}``.
     """
     from qphybrid.solvers import available_solvers
@@ -246,13 +257,15 @@ def run_cooperative(
         plant = Plant(true, dt)
         plant.reset(q0)
         rec = _Recorder()
-        wt = closed_loop(plant, ctrl, steps, progress=progress, desc=f"cooperative {name}", observe=rec)
+        title = f"cooperative {name} ({ndof}-DoF arms, {COOP['mass']:g} kg box, {duration:g} s)"
+        view = view_recorder(true, dt, steps, html, "cooperative", {"ndof": ndof, "mass": COOP["mass"]}, title)
+        wt = closed_loop(plant, ctrl, steps, progress=progress, desc=f"cooperative {name}", observe=(rec, view))
         total += wt
         H = ctrl.history.arrays()
         runs[name] = (H, rec, ndof)
         rows.append(_summary(name, H, rec, wt, ndof))
         log = dict(H, table_force=np.asarray(rec.table), squeeze=np.asarray(rec.squeeze))
-        files.append(save_npz(out / f"cooperative_{name}.npz", log))
+        files += save_run(out / f"cooperative_{name}", log, true, view, H)
     print_table("results:", rows)
     files += _figures(out, runs)
     for f in files:

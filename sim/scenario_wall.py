@@ -25,9 +25,10 @@ import numpy as np
 from formulations.arms import planar_two_link
 from formulations.assembly import Arm, Assembly, Contact
 from formulations.surfaces import wall_x
-from sim.runlog import Array, check_out_dir, closed_loop, figure_setup, print_table, rms, save_npz, validate_name
+from sim.runlog import Array, check_out_dir, closed_loop, figure_setup, print_table, rms, validate_name
+from sim.view.run import save_run, view_recorder
 
-__all__ = ["WALL", "WALL_LAWS", "run_wall"]
+__all__ = ["WALL", "WALL_LAWS", "run_wall", "view_assembly"]
 
 #: The Part II laws of the wall scenario.
 WALL_LAWS: tuple[str, ...] = ("computed_torque", "robust_adaptive", "impedance")
@@ -52,9 +53,22 @@ WALL: dict[str, Any] = {
 }
 
 
-def _wall_assembly(theta: tuple[float, ...], stiffness: float | None = None, damping: float = 0.0) -> Assembly:
-    wall = wall_x(WALL["a"], stiffness=stiffness, damping=damping)
+def _wall_assembly(
+    theta: tuple[float, ...], stiffness: float | None = None, damping: float = 0.0, a: float | None = None
+) -> Assembly:
+    wall = wall_x(WALL["a"] if a is None else a, stiffness=stiffness, damping=damping)
     return Assembly([Arm(planar_two_link(*theta), "arm")], surfaces=[Contact(wall, frame="arm/tool")])
+
+
+def view_assembly(theta: list[float], a: float, stiffness: float | None = None) -> Assembly:
+    """The true assembly of a run: the two-link ``theta = [l1, l2, m1, m2]`` on the wall ``x = a`` (to view its log)."""
+    return _wall_assembly(tuple(theta), stiffness, a=a)
+
+
+def _view_params(law: str) -> dict[str, Any]:
+    """What :func:`view_assembly` needs to rebuild the true assembly of ``law``."""
+    stiffness = WALL["k_e"] if law == "impedance" else None
+    return {"theta": list(WALL["theta_true"]), "a": WALL["a"], "stiffness": stiffness}
 
 
 def _build(law: str, solver: str) -> tuple[Any, Any, Any, np.ndarray]:
@@ -151,12 +165,14 @@ def run_wall(
     dt: float = 1e-3,
     duration: float = 3.0,
     progress: bool = True,
+    html: bool = False,
 ) -> dict[str, Any]:
     """Run the wall scenario for ``law`` (``"all"`` or one of :data:`WALL_LAWS`); write logs and figures.
 
     Writes ``wall_<law>.npz`` (the controller history, keys with ``.`` as ``__``) and ``wall.png``
-    under ``out_dir``; prints the numbers and a results table.  Returns ``{"rows": table rows,
-    "histories": {law: arrays}, "files": [paths], "wall_time": s}``.
+    under ``out_dir``; prints the numbers and a results table.  With ``html`` each run also records
+    its view (keys ``view__*`` in the npz) and writes its 3D animation ``wall_<law>.html``.
+    Returns ``{"rows": table rows, "histories": {law: arrays}, "files": [paths], "wall_time": s}``.
     """
     from qphybrid.solvers import available_solvers
     from sim.plant import Plant
@@ -182,12 +198,14 @@ def run_wall(
         tau_max = np.asarray(ctrl.qp.tau_hi, dtype=float)
         plant = Plant(true, dt)
         plant.reset(q0)
-        wt = closed_loop(plant, ctrl, steps, progress=progress, desc=f"wall {name}")
+        title = f"wall {name} (two-link tip on x = {WALL['a']} m, {duration:g} s)"
+        view = view_recorder(true, dt, steps, html, "wall", _view_params(name), title)
+        wt = closed_loop(plant, ctrl, steps, progress=progress, desc=f"wall {name}", observe=view)
         total += wt
         H = ctrl.history.arrays()
         runs[name] = H
         rows.append(_summary(name, H, tau_max, wt))
-        files.append(save_npz(out / f"wall_{name}.npz", H))
+        files += save_run(out / f"wall_{name}", H, true, view, H)
     print_table(f"results (torque limits +-{tau_max.round(1).tolist()} N m):", rows)
     files += _figures(out, runs, tau_max)
     for f in files:

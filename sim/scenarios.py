@@ -36,7 +36,7 @@ def _run(args: argparse.Namespace) -> int:
         check_out_dir(out)
     except ScenarioError as exc:
         return fail(str(exc))
-    kw: dict[str, Any] = dict(law=args.law, solver=args.solver, dt=args.dt, progress=args.progress)
+    kw: dict[str, Any] = dict(law=args.law, solver=args.solver, dt=args.dt, progress=args.progress, html=args.html)
     if args.duration is not None:
         kw["duration"] = args.duration
     try:
@@ -55,7 +55,7 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     """Add ``run`` with ``wall`` and ``cooperative`` (and their common options) to ``subparsers``.
 
     Options: ``--solver NAME`` (``available_solvers()``), ``--load-sharing METRIC``, ``--dt``,
-    ``--duration``, ``--out`` (default ``out/<scenario>``), ``--law``, ``--no-progress``.  Returns the
+    ``--duration``, ``--out`` (default ``out/<scenario>``), ``--law``, ``--no-progress``, ``--html``.  Returns the
     ``run`` parser.  The handler is ``args.func(args) -> exit code``.
     """
     run = subparsers.add_parser("run", help="closed-loop scenarios of the seed: wall (Part II), cooperative (Part III)")
@@ -83,5 +83,6 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
         p.add_argument("--duration", type=float, default=None, help=f"simulated time [s] (default {duration})")
         p.add_argument("--out", default=None, help=f"output directory (default out/{name})")
         p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
+        p.add_argument("--html", action="store_true", help="also record the run and write its 3D animation (HTML)")
         p.set_defaults(func=_run, scenario=name)
     return run
