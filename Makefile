@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml | $(BIN)/python
 venv: $(STAMP)
 
 demo: $(STAMP)
-	MPLBACKEND=Agg $(BIN)/qphybrid run cooperative --out out/cooperative
+	MPLBACKEND=Agg $(BIN)/qphybrid run cooperative --out out/cooperative --html
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
