@@ -82,7 +82,7 @@ def _camera(points: Array, direction: Array | None) -> tuple[Array, Array]:
     radius = max(float(np.linalg.norm(points - centre, axis=1).max()), 0.2)
     if direction is None:
         flat = np.flatnonzero(hi - lo < 1e-6)  # a planar scene: look at its plane
-        direction = np.array([1.0, -1.2, 0.6])
+        direction = np.array([1.0, -0.4, 0.7])
         if flat.size:
             direction = np.zeros(3)
             direction[flat[0]] = -1.0
