@@ -33,6 +33,7 @@ from sim.view import (
     read_view_log,
     write_html,
 )
+from sim.view.arrows import auto_scale, force_arrows
 from tests.scenes import planar_two_link_on_wall, two_arms_box_on_table, two_arms_box_q
 
 _URDF = """<?xml version="1.0"?>
@@ -133,6 +134,33 @@ class _FakePlant:
     def step(self, dt: float) -> None:
         self.state = SimpleNamespace(t=self.state.t + dt, q=self.state.q + 1.0)
         self.last_surface_forces = {"contact0": 10.0 * self.state.t}
+
+
+def test_arrows_act_at_the_contact_and_grasp_points() -> None:
+    asm = two_arms_box_on_table(7)
+    q = np.array([two_arms_box_q(asm)] * 2)
+    grasp = np.array([[[1.0, -20.0, 9.8], [0.0, 20.0, 9.8]], [[2.0, -21.0, 9.0], [0.5, 19.0, 10.6]]])
+    log = ViewLog(np.array([0.1, 0.2]), q, np.array([[15.0], [14.0]]), grasp)
+    arrows = force_arrows(asm, log)
+    assert [(a.name, a.kind) for a in arrows] == [
+        ("contact0", "contact"),
+        ("grasp_left", "grasp"),
+        ("grasp_right", "grasp"),
+    ]
+    data = asm.create_data()
+    pin.framesForwardKinematics(asm.model, data, q[0])
+    where = [
+        data.oMf[asm.model.getFrameId(n)].translation for n in ("contact0", "object/grasp_left", "object/grasp_right")
+    ]
+    for a, p in zip(arrows, where, strict=True):
+        np.testing.assert_allclose(a.bases, [p, p], atol=1e-12)
+    np.testing.assert_allclose(
+        arrows[0].forces, [[0.0, 0.0, 15.0], [0.0, 0.0, 14.0]], atol=1e-12
+    )  # the table pushes up
+    np.testing.assert_allclose(arrows[1].forces, grasp[:, 0])
+    assert auto_scale(arrows) == 0.01  # 0.25 m / 22.9 N, rounded down to 1, 2 or 5 x 10^k
+    assert auto_scale(arrows, longest=1.0) == 0.02
+    assert auto_scale([arrows[0]._replace(forces=np.zeros((2, 3)))]) is None
 
 
 def test_recorder_keeps_one_sample_per_stride_and_the_last() -> None:
@@ -236,5 +264,7 @@ def test_view_errors_are_one_line_naming_the_problem(tmp_path: Path, capsys: pyt
         write_html(asm, log, tmp_path / "x.html", force_scale=-1.0)
     with pytest.raises(ViewError, match=r"shape \(1, 3\); the assembly needs nq = 2"):
         write_html(asm, ViewLog(log.t, np.zeros((1, 3)), log.surface_forces, log.grasp_forces), tmp_path / "x.html")
+    with pytest.raises(ViewError, match=r"camera must be a non-zero direction \(3 numbers\), got \[0, 0, 0\]"):
+        write_html(asm, log, tmp_path / "x.html", camera=[0, 0, 0])
     with pytest.raises(ViewError, match=r"the directory .*nowhere' does not exist"):
         write_html(asm, log, tmp_path / "nowhere" / "x.html")
