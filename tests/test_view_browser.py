@@ -14,10 +14,11 @@ from pathlib import Path
 
 import matplotlib.image as mpimg
 import numpy as np
+import pytest
 
 from sim.cli import main
 from sim.view.html import ROOT
-from tests.browser import headless_page
+from tests.browser import chromium_path, headless_page
 
 _PROJECT = """([root, points]) => {
     const node = viewer.scene_tree.find(["meshcat", root]).object;
@@ -86,3 +87,9 @@ def test_the_animation_renders_moves_the_box_and_stays_offline(tmp_path: Path) -
     changed = np.abs(shots[1] - shots[0]).sum(axis=2) > 30
     swept = masks[0] ^ masks[1]
     assert changed[swept].mean() > 0.9
+
+
+def test_a_missing_browser_fails_with_how_to_install_it(monkeypatch, tmp_path: Path) -> None:
+    monkeypatch.setenv("QPHYBRID_CHROMIUM", str(tmp_path / "no-chromium"))
+    with pytest.raises(pytest.fail.Exception, match=r"needs Chromium, not found .*apt-get install -y chromium"):
+        chromium_path()

@@ -81,13 +81,15 @@ class ViewLog:
             scene = json.loads(str(get("scene")))
         except json.JSONDecodeError as exc:
             raise ViewLogError(f"{source}: 'view__scene' is not JSON text: {exc}") from exc
+        if not isinstance(scene, dict):
+            raise ViewLogError(f"{source}: 'view__scene' must hold a JSON object, got {scene!r}")
         log = cls(
             t=np.asarray(get("t"), dtype=float),
             q=np.asarray(get("q"), dtype=float),
             surface_forces=np.asarray(get("surface_forces"), dtype=float),
             grasp_forces=np.asarray(get("grasp_forces"), dtype=float),
             desired=np.asarray(get("desired"), dtype=float),
-            scene=scene if isinstance(scene, dict) else {},
+            scene=scene,
         )
         m = log.t.shape[0] if log.t.ndim == 1 else -1
         for name in ("q", "surface_forces", "grasp_forces"):
