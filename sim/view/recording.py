@@ -20,9 +20,8 @@ import pinocchio as pin
 from numpy.typing import NDArray
 
 from formulations.assembly import Assembly
-from formulations.errors import ParameterError
 from formulations.surfaces import Plane
-from sim.view.errors import ViewLogError
+from sim.view.errors import ViewError, ViewLogError
 
 Array = NDArray[np.float64]
 
@@ -122,13 +121,13 @@ class ViewRecorder:
         scene: Mapping[str, Any] | None = None,
     ) -> None:
         if not (dt > 0.0 and math.isfinite(dt)):
-            raise ParameterError(f"ViewRecorder: dt must be a positive number, got {dt!r}")
+            raise ViewError(f"ViewRecorder: dt must be a positive number, got {dt!r}")
         if not (isinstance(steps, int) and steps >= 1):
-            raise ParameterError(f"ViewRecorder: steps must be an integer >= 1, got {steps!r}")
+            raise ViewError(f"ViewRecorder: steps must be an integer >= 1, got {steps!r}")
         if not (fps > 0.0 and math.isfinite(fps)):
-            raise ParameterError(f"ViewRecorder: fps must be a positive number, got {fps!r}")
+            raise ViewError(f"ViewRecorder: fps must be a positive number, got {fps!r}")
         if not (isinstance(max_frames, int) and max_frames >= 2):
-            raise ParameterError(f"ViewRecorder: max_frames must be an integer >= 2, got {max_frames!r}")
+            raise ViewError(f"ViewRecorder: max_frames must be an integer >= 2, got {max_frames!r}")
         self.assembly = assembly
         self.steps = steps
         self.stride = max(1, math.ceil(1.0 / (fps * dt) - 1e-9), math.ceil(steps / (max_frames - 1)))
@@ -160,7 +159,7 @@ class ViewRecorder:
     def finish(self, history: Mapping[str, NDArray[Any]] | None = None) -> ViewLog:
         """The recording so far; with a controller ``history`` (see :func:`desired_on_plane`) its desired path."""
         if not self._t:
-            raise ParameterError("ViewRecorder.finish: nothing recorded (the recorder was never called)")
+            raise ViewError("ViewRecorder.finish: nothing recorded (the recorder was never called)")
         t = np.array(self._t)
         desired = np.zeros((0, 3))
         if history is not None:
