@@ -33,11 +33,11 @@ from sim.runlog import (
     figure_setup,
     print_table,
     rms,
-    save_npz,
     validate_name,
 )
+from sim.view.run import save_run, view_recorder
 
-__all__ = ["COOP", "COOPERATIVE_LAWS", "LOAD_SHARING", "run_cooperative"]
+__all__ = ["COOP", "COOPERATIVE_LAWS", "LOAD_SHARING", "run_cooperative", "view_assembly"]
 
 #: The Part III laws of the scenario.
 COOPERATIVE_LAWS: tuple[str, ...] = ("computed_torque", "robust_adaptive")
@@ -57,6 +57,17 @@ COOP: dict[str, Any] = {
     "computed_torque": {"k_p": 100.0, "k_v": 25.0, "k_f": 10.0},
     "robust_adaptive": {"k": 30.0, "k_u": 8.0, "k_f": 10.0, "Gamma": 0.1, "sigma0": 1.0, "theta_bar": 100.0},
 }
+
+
+def view_assembly(ndof: int, mass: float, robot: str | None = None) -> Any:
+    """The true assembly of a run (``ndof``-DoF arms, or two ``robot`` arms; a ``mass`` kg box), to view its log."""
+    from sim.scenes import two_arms_box_on_table
+
+    if robot is None:
+        return two_arms_box_on_table(ndof, mass=mass)
+    from formulations.robots import load_robot
+
+    return two_arms_box_on_table(ndof, mass=mass, arm=load_robot(robot))
 
 
 def _box_start(asm: Any, q: Array) -> tuple[Array, Array]:
@@ -233,6 +244,7 @@ def run_cooperative(
     duration: float = 2.0,
     progress: bool = True,
     robot: str | None = None,
+    html: bool = False,
 ) -> dict[str, Any]:
     """Run the cooperative scenario for ``law`` (one of :data:`COOPERATIVE_LAWS` or ``"all"``).
 
@@ -244,6 +256,8 @@ def run_cooperative(
     Writes ``cooperative_<law>.npz`` (the controller history, keys with ``.`` as ``__``, plus the
     plant-measured ``table_force`` and ``squeeze``) and ``cooperative.png`` (computed torque) /
     ``cooperative_robust_adaptive.png`` under ``out_dir``; prints the numbers and a results table.
+    With ``html`` each run also records its view (:class:`sim.view.ViewRecorder`, keys ``view__*`` in
+    the npz) and writes its 3D animation ``cooperative_<law>.html``.
     Returns ``{"rows", "histories", "files", "wall_time"}``.
     """
     from qphybrid.solvers import available_solvers
@@ -279,14 +293,17 @@ def run_cooperative(
         plant = Plant(true, dt)
         plant.reset(q0)
         rec = _Recorder()
-        wt = closed_loop(plant, ctrl, steps, progress=progress, desc=f"cooperative {name}", observe=rec)
+        title = f"cooperative {name} ({ndof}-DoF arms, {COOP['mass']:g} kg box, {duration:g} s)"
+        params = {"ndof": ndof, "mass": COOP["mass"], **({"robot": robot} if robot is not None else {})}
+        view = view_recorder(true, dt, steps, html, "cooperative", params, title)
+        wt = closed_loop(plant, ctrl, steps, progress=progress, desc=f"cooperative {name}", observe=(rec, view))
         total += wt
         H = ctrl.history.arrays()
         runs[name] = (H, rec, ndof)
         rows.append(_summary(name, H, rec, wt, ndof, tau_limit))
         print(f"  {name}: {plant.joint_limit_report.summary()}")
         log = dict(H, table_force=np.asarray(rec.table), squeeze=np.asarray(rec.squeeze))
-        files.append(save_npz(out / f"cooperative_{name}.npz", log))
+        files += save_run(out / f"cooperative_{name}", log, true, view, H)
     print_table("results:", rows)
     files += _figures(out, runs, tau_limit)
     for f in files:

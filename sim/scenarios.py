@@ -40,7 +40,7 @@ def _run(args: argparse.Namespace) -> int:
         check_out_dir(out)
     except ScenarioError as exc:
         return fail(str(exc))
-    kw: dict[str, Any] = dict(law=args.law, solver=args.solver, dt=args.dt, progress=args.progress)
+    kw: dict[str, Any] = dict(law=args.law, solver=args.solver, dt=args.dt, progress=args.progress, html=args.html)
     if args.duration is not None:
         kw["duration"] = args.duration
     try:
@@ -59,7 +59,7 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     """Add ``run`` with ``wall`` and ``cooperative`` (and their common options) to ``subparsers``.
 
     Options: ``--solver NAME`` (``available_solvers()``), ``--load-sharing METRIC``, ``--dt``,
-    ``--duration``, ``--out`` (default ``out/<scenario>``), ``--law``, ``--no-progress``, and for
+    ``--duration``, ``--out`` (default ``out/<scenario>``), ``--law``, ``--no-progress``, ``--html``, and for
     ``cooperative`` ``--robot NAME`` (:data:`formulations.robots.ROBOTS`).  Returns the
     ``run`` parser.  The handler is ``args.func(args) -> exit code``.
     """
@@ -88,6 +88,7 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
         p.add_argument("--duration", type=float, default=None, help=f"simulated time [s] (default {duration})")
         p.add_argument("--out", default=None, help=f"output directory (default out/{name})")
         p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
+        p.add_argument("--html", action="store_true", help="also record the run and write its 3D animation (HTML)")
         if name == "cooperative":
             p.add_argument(
                 "--robot",
