@@ -130,7 +130,7 @@ def spatial_arm(
     (0.4 m upper arm and forearm, about 18 kg in all).  The 6-DoF arm has a
     shoulder, an elbow and a spherical wrist, so its 6x6 Jacobian is square as
     the seed's constraint-space transformations need (Part II eq 22, Part III
-    eq 37; DESIGN "Redundancy").  Links are solid cylinders; the frame
+    eq 37; ``docs/architecture.md``, "Redundancy").  Links are solid cylinders; the frame
     ``"tool"`` sits ``tool_length`` beyond the last joint.  A bent, non-singular
     configuration is stored as ``model.referenceConfigurations["neutral"]``.
 

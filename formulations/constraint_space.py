@@ -28,7 +28,7 @@ Choices made here, where the seed leaves room:
   and ``xd_w`` the full velocity.
 - The task is inferred from the arm's size: 2 joints -> planar point (x, y);
   3 -> planar pose (x, y, theta_z); 6 -> spatial pose.  Other sizes make
-  ``J_w`` non-square (DESIGN "Redundancy"): use the QP instead.
+  ``J_w`` non-square (``docs/architecture.md``, "Redundancy"): use the QP instead.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 The object's coordinates are eliminated through the grasps: with the world
 twist of the object's CoM ``v_o`` and the grasp matrix ``Q_s`` (eq 9, with
-the sign of DESIGN "Conventions"), ``J_s qd_s = Q_s^T v_o`` gives
+the sign of ``docs/conventions.md``), ``J_s qd_s = Q_s^T v_o`` gives
 ``v_o = J_sL qd_s`` with ``J_sL = (Q_s^T)^+ J_s`` (eq 25).  The combined model
 (eq 35) is
 

@@ -6,7 +6,7 @@ Seed Part I eq 1 and Part II eq 9a, for any Pinocchio model:
 Jacobian ``J_c`` of the assembly's grasps and rigid surface contacts, with its
 drift ``J_c' qd``, so that ``J_c qdd + J_c' qd = 0`` on the manifold.
 
-Sign and units of lambda (DESIGN "Conventions"): for a grasp, lambda is the
+Sign and units of lambda (``docs/conventions.md``): for a grasp, lambda is the
 wrench the arm applies to the object, about the grasp point, world frame,
 ``[force; torque]`` (``[f_x, f_y, tau_z]`` planar); for a surface, lambda is
 the normal force in newtons that the surface applies to the point, along the

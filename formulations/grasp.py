@@ -1,6 +1,6 @@
 """Grasp matrix, object dynamics and load distribution of seed Part III (eqs 7-9, 12-15, 27, 28).
 
-Conventions (see DESIGN.md, "Conventions"):
+Conventions (``docs/conventions.md``):
 
 - A wrench is ``[force; torque]``, a twist ``[linear; angular]``, both in the world frame.
 - A grasp offset ``r_i = p_i - p_c`` runs from the object's centre of mass (CoM) to grasp ``i``.

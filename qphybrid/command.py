@@ -27,7 +27,7 @@ IntArray = NDArray[np.intp]
 
 @dataclass(frozen=True, eq=False)
 class Command:
-    """What a law asks of the QP at one step (DESIGN "The per-step QP"); every field is optional.
+    """What a law asks of the QP at one step (``docs/qp.md``); every field is optional.
 
     Args:
         tasks: motion tasks (:class:`ObjectAccelerationTask`,
@@ -171,8 +171,8 @@ class SoftConstraints:
         unilateral: surface normal forces ``lam_k >= 0`` (on by default).
         friction: a :class:`FrictionPyramid` on point grasps, or None.
         internal_force: :class:`InternalForceBounds`, or None.
-        torque_limits: soften the torque box too (off: the DESIGN makes it
-            hard; :func:`qphybrid.distribute_load` uses it to report how far an
+        torque_limits: soften the torque box too (off: the box is hard by
+            default; :func:`qphybrid.distribute_load` uses it to report how far an
             infeasible demand exceeds the limits).
     """
 

@@ -1,4 +1,4 @@
-"""Typed errors of the QP layer (DESIGN "The per-step QP", "Solvers by name").
+"""Typed errors of the QP layer (``docs/qp.md``).
 
 Both subclass :class:`formulations.errors.QPHybridError`, the root of every
 error qphybrid raises on purpose, so ``except QPHybridError`` catches them too.

@@ -1,4 +1,4 @@
-"""Load-sharing metrics as QP objective pieces (DESIGN "Conventions": load distribution names its metric).
+"""Load-sharing metrics as QP objective pieces (``docs/conventions.md``: load distribution names its metric).
 
 Seed Part III eq 28 splits the stacked grasp wrenches as
 ``F_s = Q_s^+ F_o + S f_cl``: a particular solution that moves the object plus
@@ -20,7 +20,7 @@ For the first three, the minimizer of ``F^T W F`` subject to ``Q_s F = F_o`` is
 ``"inertia"``); this is what makes the QP's no-limit answer equal the closed
 form.  With a commanded internal wrench ``f*`` (in the null space of ``Q_s``) the
 term becomes ``(F - f*)^T W (F - f*)``, whose constrained minimizer is
-``Q_W^+ F_o + f*``: the DESIGN's ``Q_s^+ F_o + S f_int*`` in the named metric.
+``Q_W^+ F_o + f*``: ``Q_s^+ F_o + S f_int*`` in the named metric (``docs/qp.md``).
 
 Each piece is a small NamedTuple ``Objective(H, c)`` meaning ``1/2 x^T H x + c^T x``
 on the block it names (pink/mink style), or the projector that defines the

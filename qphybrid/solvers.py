@@ -1,4 +1,4 @@
-"""QP solvers by name (DESIGN "The per-step QP": solvers by name).
+"""QP solvers by name (``docs/qp.md``).
 
 The registry follows qpsolvers' shape (a :class:`Problem` dataclass in, a
 solution dataclass out, typed exceptions) but hands out *persistent* solver

@@ -3,9 +3,9 @@
 Speed is reported as ratios against a floor measured in the same run (these machines are noisy):
 
 - the plant: one RK4 + projection step against an RK4 step built directly on ``pin.constraintDynamics``
-  (two 7-DoF arms welded to a box; target <= 2x, DESIGN "Quality bars");
+  (two 7-DoF arms welded to a box; target <= 2x);
 - the controller: one :meth:`qphybrid.qp.HybridQP.solve` step for two 7-DoF arms carrying a box pressed on a
-  table, against ``pin.computeAllTerms`` + one raw ``daqp.solve`` of the same QP in the DESIGN's variables
+  table, against ``pin.computeAllTerms`` + one raw ``daqp.solve`` of the same QP in the canonical variables
   ``[qdd, tau, lam]`` (target <= 2.5x), with each installed solver's step time.
 """
 
@@ -156,7 +156,7 @@ def qp_scene() -> tuple[Assembly, np.ndarray, np.ndarray, Command]:
 
 
 def design_form(h: HybridQP) -> Problem:
-    """The last problem of ``h`` (``elimination="none"``) in the DESIGN's variables ``[qdd, tau, lam, slacks]``.
+    """The last problem of ``h`` (``elimination="none"``) in the canonical variables ``[qdd, tau, lam, slacks]``.
 
     ``HybridQP`` gives each soft motion task residual variables ``e`` with rows
     ``L z - e = b`` and cost ``e^T D e / 2`` (a constant Hessian for DAQP);

@@ -1,4 +1,4 @@
-"""The per-step QP (DESIGN "The per-step QP"; seed Part III eqs 24, 27-28).
+"""The per-step QP (``docs/qp.md``; seed Part III eqs 24, 27-28).
 
 Every expected value comes from an independent reference: ``formulations.grasp.distribute`` and
 ``object_wrench`` for the wrenches, Pinocchio on each arm's *own* model for the torques, a KKT

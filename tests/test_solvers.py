@@ -1,4 +1,4 @@
-"""The solver registry (DESIGN "The per-step QP": solvers by name).
+"""The solver registry (``docs/qp.md``).
 
 References are independent of the registry: hand-solved KKT systems, a direct
 ``np.linalg.solve`` of the equality-constrained KKT matrix, and the problem's

@@ -51,7 +51,7 @@ Choices where the seed leaves room (dissertation line numbers in brackets):
   object turns, a part of order ``dt |omega| |F_o|`` of the manipulating force
   leaks into the measured ``f_cl`` (about 1e-5 N in the tests' planar scene).
 - **Load sharing.**  With ``J_c`` square, ``T_s`` is unique: the metric of the
-  load distribution (DESIGN "Conventions") does not enter the closed forms.  It
+  load distribution (``docs/conventions.md``) does not enter the closed forms.  It
   enters when the QP realizes the same command with redundant arms or limits.
 - **Integral force error.**  Eq 47 prints ``E_f (F_cl,d - k_f e_f)``
   (line 2428), but the closed loop eq 50 (line 2442) and Theorem 2's proof (eqs 52-57) use

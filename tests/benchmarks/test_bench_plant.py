@@ -7,7 +7,7 @@ projection of q and v; the baseline is the textbook RK4 on ``pin.integrate``
 with Pinocchio's constraint dynamics at each stage and no projection (so the
 baseline does less work).  ``test_ratio_plant_over_baseline`` times both in
 the same process, best of several repeats, and reports (and checks) the ratio
-against the target of 2x (DESIGN "Quality bars"); a ratio above the target is
+against the target of 2x (``docs/architecture.md``, "Speed"); a ratio above the target is
 reported as a warning, not a failure, so ``make bench`` still runs to the end.
 """
 

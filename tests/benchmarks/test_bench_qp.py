@@ -1,7 +1,7 @@
 """One controller step of the per-step QP against the floor ``pin.computeAllTerms`` + one raw ``daqp.solve``.
 
 Run with ``.venv/bin/python -m pytest tests/benchmarks/test_bench_qp.py --benchmark-only -q -s``
-(``-s`` shows the tables).  The scene is DESIGN's: two 7-DoF arms welded to a
+(``-s`` shows the tables).  The scene: two 7-DoF arms welded to a
 2 kg box pressed on a table (``sim.scenes.two_arms_box_on_table(7)``: nq = 21,
 nv = 20, 12 grasp rows + 1 surface row, 14 torques).  The command is what a
 Part III law sends every step: a soft object acceleration in the five
@@ -15,7 +15,7 @@ the solve with the persistent solver (with its own feasibility check), and the
 torques and the :class:`~qphybrid.qp.Solution`.
 
 The floor is ``pin.computeAllTerms`` plus one raw ``daqp.solve`` of the QP in
-the DESIGN's variables ``[qdd, tau, lam]`` (``elimination="none"``), i.e. the
+the canonical variables ``[qdd, tau, lam]`` (``elimination="none"``), i.e. the
 problem as stated, before any elimination; ``test_ratio_report`` also reports
 the stricter floor with the raw ``daqp.solve`` of the reduced QP that the step
 actually solves.  Everything is timed in the same process (best of several
