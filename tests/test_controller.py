@@ -500,7 +500,7 @@ def test_part3_computed_torque_closed_loop_theorem1():
 
 
 def test_part3_two_seven_dof_arms_carry_the_box_on_the_table():
-    """Redundant arms (``docs/architecture.md``, "Redundancy"): eq 41 as tasks + a null-space posture, no J_c^-1; 1 s closed loop.
+    """Redundant arms (``docs/architecture.md``): eq 41 as tasks + a null-space posture, no J_c^-1; 1 s closed loop.
 
     The box slides 5 cm x -3 cm on the table along a quintic while the arms press it on with
     10 N and hold no internal force.  Tracking error only from the sampling (ZOH at 1 kHz).
