@@ -129,7 +129,15 @@ def grasp_matrix(offsets: ArrayLike, kinds: Sequence[str] | None = None) -> Arra
     """
     r = _as_offsets(offsets)
     v, dim = r.shape
-    Q, pos, pos_src, neg, neg_src = _grasp_layout(_as_kinds(kinds, v), dim)
+    return grasp_matrix_unchecked(r, _as_kinds(kinds, v))
+
+
+def grasp_matrix_unchecked(r: Array, kinds: tuple[str, ...]) -> Array:
+    """:func:`grasp_matrix` without its checks: ``r`` a finite float ``(v, 3)``/``(v, 2)`` array, ``kinds`` a tuple.
+
+    For the per-step path, where the offsets come from the model's own kinematics.
+    """
+    Q, pos, pos_src, neg, neg_src = _grasp_layout(kinds, r.shape[1])
     Q = Q.copy()
     flat, rf = Q.reshape(-1), r.reshape(-1)
     flat[pos] = rf[pos_src]

@@ -101,6 +101,11 @@ class SurfacePoint(NamedTuple):
     """d/dt(J_t) p', shape (2,): d^2 phi_t/dt^2 = J_t p'' + tangent_drift."""
 
 
+def _frozen(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    a.flags.writeable = False
+    return a
+
+
 def _clean3(x: object) -> NDArray[np.float64] | None:
     """``x`` itself if it is already a finite float64 vector of shape (3,), else None (fast path).
 
@@ -558,6 +563,8 @@ class Plane(Surface):
         self._offset = d
         self._T = T
         self._Tt = np.ascontiguousarray(T.T)
+        # read-only constants shared by every SurfacePoint of this plane (evaluate makes no copies)
+        self._point_consts = tuple(_frozen(a) for a in (n.copy(), np.zeros((3, 3)), self._Tt.copy(), np.zeros(2)))
         n_c = casadi.DM(n)
         T_c = casadi.DM(T)
         super().__init__(
@@ -626,18 +633,20 @@ class Plane(Surface):
         return np.zeros((2, 3))
 
     def evaluate(self, p: ArrayLike, pdot: ArrayLike | None = None, *, tangent: bool = True) -> SurfacePoint:
+        """As :meth:`Surface.evaluate`; the constant arrays (normal, Hessian, ``J_t``) are shared and read-only."""
         p = _point(p)
         if pdot is not None:
             _velocity(pdot)
+        n, H, Tt, zero2 = self._point_consts
         return SurfacePoint(
-            value=float(self._n @ p) - self._offset,
-            gradient=self._n.copy(),
-            normal=self._n.copy(),
-            hessian=np.zeros((3, 3)),
+            value=float(n @ p) - self._offset,
+            gradient=n,
+            normal=n,
+            hessian=H,
             normal_drift=0.0,
-            tangent=self._Tt @ p if tangent else None,
-            tangent_jacobian=self._Tt.copy() if tangent else None,
-            tangent_drift=np.zeros(2) if tangent else None,
+            tangent=Tt @ p if tangent else None,
+            tangent_jacobian=Tt if tangent else None,
+            tangent_drift=zero2 if tangent else None,
         )
 
     def _value_normal_norm(self, p: NDArray[np.float64]) -> tuple[float, NDArray[np.float64], float]:

@@ -226,12 +226,14 @@ class Solution:
     @property
     def active_limits(self) -> tuple[str, ...]:
         """Names of the joints whose torque is at a limit."""
+        if not self.limit_active.any():
+            return ()
         return tuple(n for n, a in zip(self.joint_names, self.limit_active, strict=True) if a)
 
     @property
     def max_slack(self) -> float:
         """The largest slack (0 when every soft inequality holds)."""
-        return max((float(np.max(s)) for s in self.slacks.values() if s.size), default=0.0)
+        return max((float(s.max()) for s in self.slacks.values() if s.size), default=0.0)
 
     @property
     def F_s(self) -> Array:

@@ -31,7 +31,7 @@ from formulations._linalg import spd_solve
 from formulations.assembly import Assembly
 from formulations.constraint_kernel import LWA, ConstraintKernel
 from formulations.errors import ParameterError, ShapeError, UnknownNameError
-from formulations.grasp import grasp_matrix
+from formulations.grasp import grasp_matrix_unchecked
 from formulations.surfaces import Surface, SurfacePoint
 
 Array = NDArray[np.float64]
@@ -93,6 +93,8 @@ class StepContext:
         self.object_root = bool(oj > 0 and self.model.parents[oj] == 0)
         self._cache: dict[Any, Any] = {}
         self._inverses: dict[int, tuple[Array, Array]] = {}
+        #: what does not change with the state (e.g. a frame's parent joint), kept across steps
+        self.constants: dict[Any, Any] = {}
         self._frame_ids: dict[str, int] = {}
         self._joint_cols: dict[tuple[str, ...] | None, NDArray[np.intp]] = {None: assembly.actuated_v}
 
@@ -132,7 +134,7 @@ class StepContext:
         """``Q_s`` at this step's offsets, columns in constraint order (seed Part III eqs 8-9, sign corrected)."""
         Q = self._cache.get("Q")
         if Q is None:
-            Q = self._cache["Q"] = grasp_matrix(self.grasp_offsets, self.grasp_kinds)
+            Q = self._cache["Q"] = grasp_matrix_unchecked(self.grasp_offsets, self.grasp_kinds)
         return Q
 
     def generalized_inverse(self, W: Array | None = None) -> Array:

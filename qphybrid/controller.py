@@ -199,6 +199,8 @@ class HybridController:
         self.history = History()
         self._who = who
         self._soft = self.fallback.weights
+        # the hard command leaves the internal wrench to a wrench metric centred on it (docs/qp.md)
+        self._internal_weight = 0.0 if self.qp.W is not None else self.fallback.internal
         self.last_command: Command | None = None
         self._act = asm.actuated_v
 
@@ -262,7 +264,7 @@ class HybridController:
         extra = self._posture(ctx.q, ctx.v)
         d = self.law.update(tt, ctx, self.mode)
         mode = "torque" if self.mode == "torque" else "hard"
-        cmd = d.command(self.mode, self._soft, extra)
+        cmd = d.command(self.mode, extra, internal_weight=self._internal_weight)
         try:
             sol = qp.solve_step(cmd)
         except QPSolveError:

@@ -103,14 +103,15 @@ class DaqpSolver(QPSolver):
                 self._reset()
                 return _Raw(None, None, None, None, False, f"setup exitflag {flag}", None)
             self._model, self._key = model, key
-            self._P_prev = problem.P.copy()
+            self._P_prev = problem.P.tobytes()
         else:
             # an unchanged Hessian keeps DAQP's factorization: the per-step cost then drops by a third
-            if np.array_equal(problem.P, self._P_prev):
+            P_now = problem.P.tobytes()  # bitwise: cheaper than np.array_equal, and as exact
+            if P_now == self._P_prev:
                 flag = self._model.update(f=problem.q, A=Ac, bupper=bu, blower=bl)
             else:
                 flag = self._model.update(H=problem.P, f=problem.q, A=Ac, bupper=bu, blower=bl)
-                self._P_prev[:] = problem.P
+                self._P_prev = P_now
             if flag < 0:
                 self._reset()
                 return _Raw(None, None, None, None, False, f"update exitflag {flag}", None)

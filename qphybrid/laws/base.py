@@ -80,12 +80,16 @@ class Demand(NamedTuple):
     estimate: Vector | None = None
     force_error: Vector | None = None
 
-    def command(self, realization: str, weights: SoftWeights, extra: tuple[AccelerationTask, ...] = ()) -> Command:
+    def command(
+        self, realization: str, extra: tuple[AccelerationTask, ...] = (), *, internal_weight: float = 0.0
+    ) -> Command:
         """The hard command of ``realization`` (``extra``: tasks the controller adds, e.g. a posture).
 
-        The internal wrench is a cost even here (``weights.internal``): with the object's
-        acceleration and the surface forces fixed, the load-sharing metric centred on it decides
-        the split (``docs/qp.md``, "Load sharing").
+        ``internal_weight`` is the internal wrench's own weight.  0 leaves it to the load-sharing
+        metric centred on it, which is exact here: the object's acceleration and the surface
+        forces are equalities, so the resultant is fixed and the metric's minimizer is
+        ``Q_W^+ F_o + S f_cl*`` (``docs/qp.md``, "Load sharing").  The ``"torque"`` metric has no
+        wrench metric: the controller then gives the internal wrench a weight.
         """
         if realization == "torque":
             return Command(tau=self.tau)
@@ -97,7 +101,7 @@ class Demand(NamedTuple):
             lam_weight=1.0,
             lam_hard=self.lam is not None,
             f_int=self.f_int,
-            f_int_weight=float(weights.internal),
+            f_int_weight=float(internal_weight),
             tau=None,
             tau_weight=1.0,
         )

@@ -18,7 +18,7 @@ from numpy.typing import ArrayLike, NDArray
 from formulations._checks import as_vector
 from formulations.assembly import Assembly, ConstraintBlock
 from formulations.errors import ParameterError, ShapeError, UnknownNameError
-from formulations.grasp import grasp_matrix, null_space
+from formulations.grasp import grasp_matrix, grasp_matrix_unchecked, null_space
 from qphybrid.context import StepContext
 
 __all__ = ["GraspGeometry", "internal_force_basis", "measured_wrenches", "stack_wrenches"]
@@ -40,21 +40,21 @@ def internal_force_basis(r: Matrix, kinds: Sequence[str], planar: bool, S_ref: M
     coordinates the laws' ``f_cl_d`` use; it is differentiable in time (the seed leaves the
     choice open, line 2160) and defined for any number of arm joints.
     """
-    kinds = list(kinds)
+    kinds = tuple(kinds)
     if all(k == "weld" for k in kinds):
         d_o = 3 if planar else 6
         n = d_o * len(kinds)
         S = np.zeros((n, n - d_o))
         if len(kinds) > 1:
-            Qd = grasp_matrix(r[1:] - r[0], kinds[1:])  # [Q(r_2 - r_1) ... Q(r_v - r_1)], one call
-            np.negative(Qd, out=S[:d_o])
-            S[d_o:] = np.eye(n - d_o)
+            # [Q(r_2 - r_1) ... Q(r_v - r_1)] in one call (the offsets come from the model's kinematics)
+            np.negative(grasp_matrix_unchecked(r[1:] - r[0], kinds[1:]), out=S[:d_o])
+            S[d_o:].reshape(-1)[:: n - d_o + 1] = 1.0
         return S
-    if planar and kinds == ["point", "point"]:
+    if planar and kinds == ("point", "point"):
         delta = r[1] - r[0]
         u = delta / float(np.linalg.norm(delta))
         return np.r_[-u, u][:, None]
-    Q = grasp_matrix(r, kinds)
+    Q = grasp_matrix(r, list(kinds))
     n = Q.shape[1]
     if S_ref is None:
         raise ParameterError(

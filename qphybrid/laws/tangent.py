@@ -14,6 +14,7 @@ Conventions are those of the laws: ``x_f`` penetration, tangent coordinates the 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -155,12 +156,23 @@ class SurfaceTangentTask(AccelerationTask):
         J6 = pin.getFrameJacobian(model, data, fid, LWA)
         acc = pin.getFrameClassicalAcceleration(model, data, fid, LWA).vector
         _, _, sp = ctx.surface_point(fid, self.surface)
-        assert sp.tangent_jacobian is not None and sp.tangent_drift is not None  # has_tangent checked
-        T = _tangent_rows(self.layout, sp.tangent_jacobian)
+        Tj = sp.tangent_jacobian
+        assert Tj is not None and sp.tangent_drift is not None  # has_tangent checked
+        if Tj.flags.writeable:  # a curved surface: J_t moves with the point
+            T = _tangent_rows(self.layout, Tj)
+        else:  # a plane's constant J_t (read-only): its rows once
+            key = ("tangent rows", self.layout, id(Tj))
+            hit = ctx.constants.get(key)
+            if hit is None or hit[0] is not Tj:
+                hit = ctx.constants[key] = (Tj, _tangent_rows(self.layout, Tj))
+            T = hit[1]
         drift = T @ acc
         drift[: self.layout.n_positions] += sp.tangent_drift[: self.layout.n_positions]  # d/dt(J_t) pdot
-        asm = ctx.assembly
-        object_only = bool(ctx.object_root and model.frames[fid].parentJoint == asm.object_joint)
+        key = ("object only", fid)
+        object_only = ctx.constants.get(key)
+        if object_only is None:
+            parent = model.frames[fid].parentJoint
+            object_only = ctx.constants[key] = bool(ctx.object_root and parent == ctx.assembly.object_joint)
         return TaskRows(T @ J6, self.target - drift, None, object_only)
 
 
@@ -196,7 +208,8 @@ def tangent_measurement(
         Tj = sp.tangent_jacobian[:k]
         positions = np.asarray(sp.tangent[:k], dtype=float)
         rates = Tj[:, :2] @ pdot[:2] if layout.planar else Tj @ pdot
-        x_f = -sp.value / float(np.linalg.norm(sp.gradient))
+        g = sp.gradient
+        x_f = -sp.value / math.sqrt(g @ g)
     else:
         p = data.oMf[frame].translation
         pdot = pin.getFrameVelocity(model, data, frame, LWA).linear

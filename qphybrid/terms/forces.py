@@ -41,9 +41,21 @@ class SurfaceForce(Term):
         self.hard = hard
         self.n = qp.n_surf
         self.cols = qp.elim.lam.start + qp.surface_rows
+        self.rho = qp.weights.augmented
 
     def shape(self, qp: HybridQP, command: Command) -> Shape:
         return Shape(eq=self.n if self.hard else 0)
+
+    def prepare(self, w: Writer) -> None:
+        """Hard: also ``rho |lam_s - lam*|^2``, zero with zero gradient where ``lam_s = lam*`` holds.
+
+        It gives ``P`` curvature along the surface forces with a constant Hessian, so the
+        augmented-Lagrangian term (which changes ``P`` every step) is not needed for them.
+        """
+        if self.hard:
+            w.eq_columns(self.cols, np.zeros(self.n))  # the pattern is constant; fill writes the targets
+            if self.rho > 0:
+                w.base_cost_lam(2.0 * self.rho * np.eye(self.n), self.cols - w.elim.lam.start)
 
     def fill(self, w: Writer, ctx: StepContext, command: Command) -> None:
         lam_t = command.lam
@@ -51,7 +63,9 @@ class SurfaceForce(Term):
         if lam_t.shape[0] != self.n:
             raise ShapeError(f"Command lam must have {self.n} entries (one per surface contact), got {lam_t.size}")
         if self.hard:
-            w.eq_columns(self.cols, lam_t)
+            w.b[:] = lam_t
+            if self.rho > 0:
+                w.q[self.cols] -= 2.0 * self.rho * lam_t
         else:
             w.cost_columns(self.cols, lam_t, command.lam_weight)
 
@@ -98,11 +112,11 @@ class InternalForce(Term):
         P_int = ctx.internal_projector(self.W_int)
         f_star = P_int @ _sized(command.f_int, self.n_g, "Command f_int (stacked grasp rows)")
         wi = float(command.f_int_weight)
-        c = -2.0 * wi * (P_int.T @ f_star)
-        if self.W is not None:  # the load-sharing piece centred on f*: (F - f*)^T W (F - f*)
-            c -= 2.0 * self.w_ls * (self.W @ f_star)
         if self._ix is None:
             idx = np.arange(w.elim.lam.start, w.elim.lam.stop)[self.rows]
             self._ix, self._idx = cast(tuple[IntArray, IntArray], np.ix_(idx, idx)), idx
-        w.P[self._ix] += 2.0 * wi * (P_int.T @ P_int)
-        w.q[self._idx] += c
+        if self.W is not None:  # the load-sharing piece centred on f*: (F - f*)^T W (F - f*)
+            w.q[self._idx] -= 2.0 * self.w_ls * (self.W @ f_star)
+        if wi > 0.0:
+            w.P[self._ix] += 2.0 * wi * (P_int.T @ P_int)
+            w.q[self._idx] -= 2.0 * wi * (P_int.T @ f_star)

@@ -62,8 +62,12 @@ class Unilateral(Term):
         n = self.L.shape[0]
         return Shape(ineq=n, soft=n)
 
-    def fill(self, w: Writer, ctx: StepContext, command: Command) -> None:
+    def prepare(self, w: Writer) -> None:
+        """The rows are constant: written once per layout."""
         w.ineq_lam(self.L, 0.0, None)
+
+    def fill(self, w: Writer, ctx: StepContext, command: Command) -> None:
+        """Nothing changes with the state (:meth:`prepare` wrote the rows)."""
 
 
 class FrictionPyramid(Term):

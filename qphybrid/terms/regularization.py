@@ -75,10 +75,13 @@ class Regularization(Term):
                 dense.append(rows.J)
             if not task.hard and not (np.all(wt > 0) if isinstance(wt, np.ndarray) else wt > 0):
                 zero_weight = True
-        lam_soft = False
-        if command.lam is not None and not command.lam_hard:
-            wl = command.lam_weight
-            lam_soft = bool((wl > 0).all()) if isinstance(wl, np.ndarray) else wl > 0
+        lam_fixed = False  # a cost with curvature on every surface force (soft, or hard with its penalty)
+        if command.lam is not None:
+            if command.lam_hard:
+                lam_fixed = weights.augmented > 0
+            else:
+                wl = command.lam_weight
+                lam_fixed = bool((wl > 0).all()) if isinstance(wl, np.ndarray) else wl > 0
         torque_term = command.tau is not None or qp.torque_scale is not None
         joints_covered = all_joints or bool(covered.all())
         eps = weights.regularization
@@ -94,7 +97,7 @@ class Regularization(Term):
             and joints_covered
             and not zero_weight
             and (qp.n_g == 0 or qp.W is not None)
-            and (qp.n_surf == 0 or lam_soft)
+            and (qp.n_surf == 0 or lam_fixed)
         )
         if rho > 0 and lay.A.shape[0] and not definite:
             A, b = lay.A, lay.b
