@@ -12,14 +12,28 @@ binding the load moves to the arms that can carry it through the internal
 Static case: ``v = 0`` and ``a_o = 0`` (holding the object against gravity).
 Dynamic case: any consistent ``v`` (``assembly.project_velocity``) and ``a_o``.
 
-If the demand exceeds the torque limits, the hard problem has no solution; the
-function then solves it once more with the torque box softened and reports
-``feasible=False`` with the excess torques in ``slacks["torque_limits"]``.
+The problem is well posed whatever the metric (``docs/qp.md``, "Load distribution"):
+
+- the arms' self-motion is pinned by hard rows (:class:`~qphybrid.self_motion.SelfMotionTask`),
+  so the joint accelerations are the ones the object's acceleration dictates, for every metric;
+- the solver sees the QP on the null space of its equalities, in scaled variables
+  (:class:`~qphybrid.reduction.ReducedSolver`), and every answer passes the KKT check of the
+  solver layer on the original problem.
+
+Infeasible is not failed: when the hard solve fails, a phase-one solve
+(:func:`~qphybrid.reduction.phase_one`) decides.  If the limits can hold, the solver failed, and
+that is a :class:`~qphybrid.errors.QPSolveError`.  If they cannot, the demand exceeds the torque
+limits by the phase-one relaxation ``t`` (relative to each row's ``1 + max |limit|``): the
+function reports ``feasible=False`` and ``infeasibility = t``, and answers with the best
+compromise, the metric's optimum with every limit moved out by ``t``
+(:func:`~qphybrid.reduction.relax`), whose excess torques are ``slacks["torque_limits"]``.
+With ``SoftConstraints(torque_limits=True)`` the torque box is the QP's soft box instead.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -34,13 +48,15 @@ from qphybrid.load_sharing import LoadSharing, default_virtual_inertia
 from qphybrid.qp import (
     Command,
     HybridQP,
-    JointAccelerationTask,
     ObjectAccelerationTask,
     SoftConstraints,
     Solution,
     Weights,
 )
-from qphybrid.solvers import QPSolver
+from qphybrid.reduction import ReducedSolver, phase_one
+from qphybrid.self_motion import SelfMotionTask
+from qphybrid.solvers import QPSolver, get_solver
+from qphybrid.tasks import AccelerationTask
 
 Array = NDArray[np.float64]
 
@@ -60,10 +76,16 @@ class LoadDistribution:
         limit_active: ``+1``/``-1`` per actuated joint at its upper/lower limit, else 0.
         binding: names of the joints whose limit binds.
         feasible: True if the demand is met with every hard limit and no slack.
-        slacks: the slacks of the soft rows (``"torque_limits"`` when infeasible).
+        infeasibility: 0 when the hard problem has a solution; else the phase-one
+            relaxation (:func:`~qphybrid.reduction.phase_one`): how far, relative to
+            ``1 + |limit|``, its worst limit must move for one to exist.
+        slacks: the slacks of the soft rows, and ``"torque_limits"`` when infeasible: each
+            joint's excess over its limit in the compromise (N m).
         metric: the load-sharing metric.
         solver: the solver's name.
         solve_time: seconds spent in the QP backend(s).
+        condition: the condition number of the scaled reduced Hessian the solver saw
+            (:class:`~qphybrid.reduction.ReducedSolver`; ``docs/qp.md``).
         solution: the underlying :class:`~qphybrid.qp.Solution`.
     """
 
@@ -76,10 +98,12 @@ class LoadDistribution:
     limit_active: NDArray[np.int8]
     binding: tuple[str, ...]
     feasible: bool
+    infeasibility: float
     slacks: dict[str, Array]
     metric: str
     solver: str
     solve_time: float
+    condition: float
     solution: Solution = field(repr=False)
 
 
@@ -120,7 +144,10 @@ def _free_object_directions(assembly: Assembly, q: Array) -> tuple[int, ...] | N
     return tuple(remaining)
 
 
-SELF_MOTION_WEIGHT = 1e4  # pins the arms' self-motion under the "torque" metric (see distribute_load)
+#: How much further than the phase-one relaxation the limits move for the compromise of an infeasible demand.
+RELAXATION_MARGIN = 1e-6
+#: Largest slack of a soft row (N, N m) that still counts as feasible.
+SLACK_TOL = 1e-9
 
 
 def distribute_load(
@@ -136,6 +163,7 @@ def distribute_load(
     internal_force_target: ArrayLike | None = None,
     soft_constraints: SoftConstraints | None = None,
     weights: Weights | None = None,
+    solver_options: dict[str, Any] | None = None,
 ) -> LoadDistribution:
     """Each arm's wrench and torques for the object acceleration ``a_o`` (seed Part III eqs 27-28), under limits.
 
@@ -157,11 +185,14 @@ def distribute_load(
         internal_force_target: a stacked internal wrench ``f*`` to add (null
             space of ``Q_s``); the answer is then ``Q^+ F_o + f*`` when no limit binds.
         soft_constraints, weights: as in :class:`~qphybrid.qp.HybridQP`.
+        solver_options: passed to :func:`~qphybrid.solvers.get_solver` with a solver name
+            (e.g. ``{"fallback": "quadprog"}``).
 
     Raises:
         ParameterError: the assembly has no object or no grasp.
         ShapeError, NonFiniteError: inputs of the wrong shape, NaN or inf.
-        QPSolveError: the backend failed for another reason than the torque limits.
+        QPSolveError: the solver failed on a problem that has a solution (a phase-one solve
+            shows it), or failed on the phase-one problem itself; the message says which.
     """
     if not isinstance(assembly, Assembly) or assembly.obj is None or not assembly.grasps:
         raise ParameterError("distribute_load needs an Assembly with an object and at least one grasp")
@@ -171,44 +202,63 @@ def distribute_load(
     a_o = np.zeros(d_o) if object_acceleration is None else as_vector(object_acceleration, d_o, "object_acceleration")
     spec = LoadSharing.named(metric)
     soft = soft_constraints if soft_constraints is not None else SoftConstraints()
+    if isinstance(solver, QPSolver):
+        base = solver
+    elif isinstance(solver, str):
+        base = get_solver(solver, **(solver_options or {}))
+    else:
+        raise ParameterError(f"solver must be a name or a QPSolver, got {type(solver).__name__}")
+    reduced = ReducedSolver(base)
     S = _free_object_directions(assembly, qa)
-    task = ObjectAccelerationTask(a_o, rows=S, hard=True)
-    command = Command(
-        tasks=(task,),
-        lam=None if surface_forces is None else np.asarray(surface_forces, dtype=float),
-        lam_hard=surface_forces is not None,
-        f_int=None if internal_force_target is None else np.asarray(internal_force_target, dtype=float),
-    )
+    tasks: tuple[AccelerationTask, ...] = (ObjectAccelerationTask(a_o, rows=S, hard=True),)
 
-    def run(soft_c: SoftConstraints, sharing: LoadSharing = spec) -> Solution:
-        qp = HybridQP(
+    def build(soft_c: SoftConstraints) -> HybridQP:
+        return HybridQP(
             assembly,
-            load_sharing=sharing,
-            solver=solver,
+            load_sharing=spec,
+            solver=reduced,
             torque_limits=torque_limits,
             soft_constraints=soft_c,
             weights=weights,
         )
-        return qp.solve(qa, va, command)  # the command as it is when run() is called
 
-    if spec.metric == "torque":
-        # A torque term would otherwise use the redundant arms' free self-motion to lower the torques (a
-        # load distribution holds the arms' motion as the object's acceleration dictates): take the arms'
-        # accelerations from a "pinv" solve (minimum self-motion; loads and limits do not change them) and pin them.
-        kin = run(replace(soft, torque_limits=True), LoadSharing.named("pinv"))
-        pinned = JointAccelerationTask(kin.qdd[assembly.actuated_v], weight=SELF_MOTION_WEIGHT)
-        command = replace(command, tasks=(task, pinned))
-
-    hard_ok = True
+    qp = build(soft)
+    # the arms move as the object dictates, with no self-motion: no metric may lower its measure by accelerating it
+    pin_self_motion = SelfMotionTask()
+    if pin_self_motion.rows(qp.evaluate(qa, va)):
+        tasks += (pin_self_motion,)
+    command = Command(
+        tasks=tasks,
+        lam=None if surface_forces is None else np.asarray(surface_forces, dtype=float),
+        lam_hard=surface_forces is not None,
+        f_int=None if internal_force_target is None else np.asarray(internal_force_target, dtype=float),
+    )
+    infeasibility = 0.0
+    slacks: dict[str, Array] = {}
     try:
-        sol = run(soft)
-    except QPSolveError:
-        if soft.torque_limits:
+        sol = qp.solve(qa, va, command)
+    except QPSolveError as exc:
+        if soft.torque_limits or qp.last_problem is None:
             raise
-        # the torque box made it infeasible (if something else did, this raises the same way)
-        sol = run(replace(soft, torque_limits=True))
-        hard_ok = False
-    feasible = hard_ok and sol.max_slack <= 1e-9
+        infeasibility = phase_one(qp.last_problem.copy())
+        if infeasibility <= base.feasibility_tol:
+            raise QPSolveError(
+                f"solver {base.name!r} failed on a load distribution that has a solution (phase one: every "
+                f"limit holds with relaxation {infeasibility:.1e}): {exc}",
+                problem=exc.problem,
+                solver=exc.solver,
+                status=exc.status,
+                x=exc.x,
+                violation=exc.violation,
+            ) from exc
+        # the best compromise: the metric's optimum with every limit moved out by the least relative amount
+        reduced.relaxation = infeasibility * (1.0 + RELAXATION_MARGIN) + RELAXATION_MARGIN
+        try:
+            sol = qp.solve(qa, va, command)
+        finally:
+            reduced.relaxation = 0.0
+        slacks["torque_limits"] = np.maximum(np.maximum(sol.tau - qp.tau_hi, qp.tau_lo - sol.tau), 0.0)
+    feasible = infeasibility == 0.0 and sol.max_slack <= SLACK_TOL
     F = sol.F_s
     Q = sol.grasp_matrix()
     name = spec.metric
@@ -230,10 +280,12 @@ def distribute_load(
         limit_active=sol.limit_active,
         binding=sol.active_limits,
         feasible=feasible,
-        slacks=sol.slacks,
+        infeasibility=infeasibility,
+        slacks={**sol.slacks, **slacks},
         metric=name,
         solver=sol.solver,
         solve_time=sol.solve_time,
+        condition=reduced.condition,
         solution=sol,
     )
 

@@ -8,12 +8,15 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from formulations.errors import NonFiniteError, ParameterError, ShapeError
+
+if TYPE_CHECKING:
+    from qphybrid.optimality import KKT
 
 Array = NDArray[np.float64]
 
@@ -257,6 +260,9 @@ class QPResult:
         solve_time: wall time of the backend call, seconds (setup/update included).
         iterations: the backend's iteration count, or None.
         violation: :meth:`Problem.violation` of ``x`` (checked <= ``feasibility_tol``).
+        kkt: the relative KKT residuals of ``x`` and the duals (each checked <= ``optimality_tol``;
+            :mod:`qphybrid.optimality`), or None for a result not made by a solver.
+        duals_estimated: True when the backend returned no duals and ``kkt`` used least-squares ones.
     """
 
     x: Array
@@ -269,6 +275,8 @@ class QPResult:
     solve_time: float
     iterations: int | None
     violation: float
+    kkt: KKT | None = None
+    duals_estimated: bool = False
 
 
 class WarmStart(NamedTuple):

@@ -322,7 +322,7 @@ def test_at_least_four_solvers_agree_when_limits_bind():
 
 
 #: Agreement with DAQP reachable by each backend with the registry's default settings.
-SOLVER_TOL = {"casadi:highs": 1e-5}
+SOLVER_TOL: dict[str, float] = {}
 
 
 @pytest.mark.parametrize("name", available_solvers())

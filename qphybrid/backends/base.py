@@ -2,7 +2,9 @@
 
 :meth:`QPSolver.solve` validates the problem and the warm start, calls the
 backend's ``_solve``, and checks its answer (status, finiteness, feasibility
-within ``feasibility_tol``), raising :class:`~qphybrid.errors.QPSolveError`.
+within ``feasibility_tol``, and optimality: the KKT conditions of
+:mod:`qphybrid.optimality` within ``optimality_tol``), raising
+:class:`~qphybrid.errors.QPSolveError`.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from numpy.typing import ArrayLike
 
 from formulations.errors import ParameterError
 from qphybrid.errors import QPSolveError
+from qphybrid.optimality import kkt_residuals
 from qphybrid.problem import INF, Array, Problem, QPResult, WarmStart, _as_warm, _Raw
 
 # --------------------------------------------------------------------------- the solver base class
@@ -33,16 +36,23 @@ class QPSolver(ABC):
         name: the registry name.
         feasibility_tol: largest accepted :meth:`Problem.violation` of a
             returned point; worse raises :class:`QPSolveError`.
+        optimality_tol: largest accepted relative KKT residual (stationarity,
+            dual feasibility, complementarity; :func:`~qphybrid.optimality.kkt_residuals`)
+            of a returned point and its duals; worse raises :class:`QPSolveError`.
         **options: backend settings, passed through (e.g. ``eps_abs`` for
             ProxQP/OSQP/PIQP, ``iter_limit`` for DAQP, or a CasADi ``conic``
             options dict entry).
     """
 
-    def __init__(self, name: str, *, feasibility_tol: float = 1e-6, **options: Any) -> None:
-        if not (np.isfinite(feasibility_tol) and feasibility_tol > 0):
-            raise ParameterError(f"feasibility_tol must be a positive number, got {feasibility_tol!r}")
+    def __init__(
+        self, name: str, *, feasibility_tol: float = 1e-6, optimality_tol: float = 1e-6, **options: Any
+    ) -> None:
+        for label, tol in (("feasibility_tol", feasibility_tol), ("optimality_tol", optimality_tol)):
+            if isinstance(tol, bool) or not isinstance(tol, int | float) or not (np.isfinite(tol) and tol > 0):
+                raise ParameterError(f"{label} must be a positive number, got {tol!r}")
         self.name = name
         self.feasibility_tol = float(feasibility_tol)
+        self.optimality_tol = float(optimality_tol)
         self.options = dict(options)
 
     def __repr__(self) -> str:
@@ -54,7 +64,9 @@ class QPSolver(ABC):
         Raises:
             QPSolveError: the backend raised, returned no point, reported a
                 failure, or returned a point violating the constraints by more
-                than ``feasibility_tol`` (relative; see :meth:`Problem.violation`).
+                than ``feasibility_tol`` (relative; see :meth:`Problem.violation`),
+                or a point whose KKT residuals exceed ``optimality_tol`` (the
+                message names the condition and its value).
                 The error keeps a copy of ``problem`` and the backend's status.
             ShapeError: ``warm_start`` does not match the problem.
         """
@@ -64,6 +76,9 @@ class QPSolver(ABC):
         t0 = time.perf_counter()
         try:
             raw = self._solve(problem, ws)
+        except QPSolveError:  # a wrapper's inner solver already said what failed
+            self._reset()
+            raise
         except Exception as exc:  # every backend exception becomes one typed error
             self._reset()
             raise QPSolveError(
@@ -110,6 +125,20 @@ class QPSolver(ABC):
                 x=x.copy(),
                 violation=viol,
             )
+        kkt, estimated = kkt_residuals(problem, x, raw.y, raw.z, raw.z_box)
+        if not max(kkt) <= self.optimality_tol:
+            self._reset()
+            cond, value = kkt.worst()
+            raise QPSolveError(
+                f"solver {self.name!r} reported {raw.status} but its point is not optimal: {cond} residual "
+                f"{value:.3e} (relative) > optimality_tol {self.optimality_tol:.1e}"
+                + (" (duals estimated: the backend returned none)" if estimated else ""),
+                problem=problem.copy(),
+                solver=self.name,
+                status=f"not optimal: {cond} {value:.3e} > {self.optimality_tol:.1e} ({raw.status})",
+                x=x.copy(),
+                violation=viol,
+            )
         # the frozen dataclass's __init__ costs a microsecond per call on the control path; the fields are ours
         res = object.__new__(QPResult)
         res.__dict__.update(
@@ -123,6 +152,8 @@ class QPSolver(ABC):
             solve_time=elapsed,
             iterations=raw.iterations,
             violation=viol,
+            kkt=kkt,
+            duals_estimated=estimated,
         )
         return res
 

@@ -38,7 +38,8 @@ def _casadi_options(plugin: str) -> dict[str, Any]:
         "qpoases": {"printLevel": "none"},
         "osqp": {"osqp": {"verbose": False, "eps_abs": 1e-9, "eps_rel": 1e-9, "polishing": True, "max_iter": 200000}},
         "proxqp": {"proxqp": {"verbose": False, "eps_abs": 1e-9, "eps_rel": 0.0}},
-        "highs": {"highs": {"output_flag": False}},
+        # HiGHS's QP solver adds a proximal term (1e-7) that moves the solution by as much: off
+        "highs": {"highs": {"output_flag": False, "qp_regularization_value": 0.0}},
         "qrqp": {"print_iter": False, "print_header": False, "print_info": False, "print_lincomb": False},
         "superscs": {"superscs": {"verbose": 0}},
     }

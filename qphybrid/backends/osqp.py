@@ -6,7 +6,7 @@ from typing import Any, cast
 
 import numpy as np
 
-from qphybrid.backends.base import QPSolver, _clip, _lower_rows
+from qphybrid.backends.base import QPSolver, _clip, _lower_rows, silenced
 from qphybrid.problem import INF, Array, Problem, WarmStart, _Raw
 
 # --------------------------------------------------------------------------- OSQP (persistent, dense pattern)
@@ -83,7 +83,8 @@ class OsqpSolver(QPSolver):
                 if warm.z_box is not None and nb:
                     y0[m_eq + m_in :] = warm.z_box
             self._solver.warm_start(x=warm.x, y=y0)
-        res = self._solver.solve(raise_error=False)
+        with silenced():  # OSQP's polisher prints a note whatever its verbose setting
+            res = self._solver.solve(raise_error=False)
         ok = res.info.status_val == self._osqp.SolverStatus.OSQP_SOLVED
         x = None if res.x is None else np.array(res.x, dtype=float)
         y = None if res.y is None else np.array(res.y, dtype=float)

@@ -55,9 +55,9 @@ class QpsolversSolver(QPSolver):
             status = "not found" if sol is None else f"found={sol.found}"
             return _Raw(None, None, None, None, False, status, None)
         z = None
-        if problem.m_in:
+        if problem.m_in and sol.z is not None:  # no duals: the KKT check estimates them
             z = np.zeros(problem.m_in)
-            zz = np.zeros(0) if sol.z is None else np.asarray(sol.z, dtype=float)
+            zz = np.asarray(sol.z, dtype=float)
             if zz.size:
                 z[up_rows] += zz[: up_rows.size]
                 z[lower_rows] -= zz[up_rows.size :]

@@ -1,0 +1,175 @@
+r"""The KKT check every solve passes (``docs/qp.md``, "Optimality"): is the backend's point the optimum?
+
+For the problem of :class:`~qphybrid.problem.Problem` and the duals of its dual convention
+(``P x + q + A^T y + G^T z + z_box = 0``; ``z_i > 0`` when the upper side of row ``i`` is
+active, ``z_i < 0`` when its lower side is), a point ``x`` is optimal if and only if
+
+- **stationarity**: ``P x + q + A^T y + G^T z + z_box = 0``;
+- **primal feasibility**: every row within its bounds (:meth:`Problem.violation`);
+- **dual feasibility**: a row's dual pushes only against a side that exists (``z_i <= 0``
+  where ``h_i = +inf``, ``z_i >= 0`` where ``h_lower_i = -inf``);
+- **complementarity**: a row's dual is zero unless the side it pushes against is active.
+
+:func:`kkt_residuals` measures the three dual conditions, each relative to the size of the
+terms it compares (a normwise measure, like :meth:`Problem.violation`), in a few vectorized
+products on the arrays already there.  A backend that returns no duals gets least-squares
+duals of the rows active at ``x`` (:func:`estimate_duals`); a point that is not optimal then
+shows as a stationarity residual.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple, cast
+
+import numpy as np
+
+from qphybrid.problem import _MAX, INF, Array, Problem
+
+__all__ = ["KKT", "estimate_duals", "kkt_residuals"]
+
+
+class KKT(NamedTuple):
+    """The relative residuals of the dual conditions of one point (0 at an exact optimum)."""
+
+    stationarity: float
+    dual_feasibility: float
+    complementarity: float
+
+    def worst(self) -> tuple[str, float]:
+        """The name and value of the largest residual."""
+        k = int(np.argmax(self))
+        return self._fields[k].replace("_", " "), float(self[k])
+
+
+def _rows(problem: Problem) -> tuple[Array, Array, Array, int]:
+    """``(C, lo, hi, nb)``: every row ``lo <= C x <= hi`` in the order ``[G; A]``, ``nb`` bound rows before them.
+
+    A :meth:`Problem.stacked` problem hands out its own buffers (no copy); others are stacked here.
+    """
+    if problem._stacked is not None:
+        C, U, L, nb = problem._stacked
+        k = nb + problem.m_in
+        L[k:] = U[k:]
+        return C, L[nb:], U[nb:], nb
+    n = problem.n
+    parts: list[Array] = []
+    lo: list[Array] = []
+    hi: list[Array] = []
+    if problem.m_in:
+        parts.append(cast(Array, problem.G))
+        lo.append(np.full(problem.m_in, -np.inf) if problem.h_lower is None else problem.h_lower)
+        hi.append(cast(Array, problem.h))
+    if problem.m_eq:
+        parts.append(cast(Array, problem.A))
+        lo.append(cast(Array, problem.b))
+        hi.append(cast(Array, problem.b))
+    C = np.vstack(parts) if parts else np.zeros((0, n))
+    return C, np.concatenate(lo) if lo else np.zeros(0), np.concatenate(hi) if hi else np.zeros(0), 0
+
+
+def _bounds(problem: Problem) -> tuple[Array, Array]:
+    n = problem.n
+    if problem._stacked is not None:
+        _, U, L, nb = problem._stacked
+        return L[:nb], U[:nb]
+    lb = np.full(n, -np.inf) if problem.lb is None else problem.lb
+    ub = np.full(n, np.inf) if problem.ub is None else problem.ub
+    return lb, ub
+
+
+def _stack_duals(problem: Problem, y: Array | None, z: Array | None) -> Array:
+    """The row duals in the order of :func:`_rows` (``[z; y]``)."""
+    if not problem.m_eq:
+        return z if z is not None else np.zeros(0)
+    if not problem.m_in:
+        return y if y is not None else np.zeros(0)
+    return np.concatenate((z, y))  # type: ignore[arg-type]
+
+
+def estimate_duals(problem: Problem, x: Array, active_tol: float = 1e-7) -> tuple[Array, Array]:
+    """Least-squares duals ``(d_rows, d_box)`` of the rows active at ``x`` (for backends that return none).
+
+    A row counts as active when ``x`` is within ``active_tol * (1 + |row value|)`` of one of
+    its sides; equality rows always are.  The duals minimize the stationarity residual over
+    those rows; the others get 0.  Their signs are whatever stationarity asks for, so a
+    point that is not optimal fails the dual-feasibility or stationarity check.
+    """
+    C, lo, hi, nb = _rows(problem)
+    lb, ub = _bounds(problem)
+    r = C @ x
+    tol_r = active_tol * (1.0 + np.abs(r))
+    act = (np.abs(hi - r) <= tol_r) | (np.abs(r - lo) <= tol_r)
+    tol_x = active_tol * (1.0 + np.abs(x))
+    act_b = (np.abs(ub - x) <= tol_x) | (np.abs(x - lb) <= tol_x) if nb or problem.has_bounds else np.zeros(0, bool)
+    grad = problem.P @ x + problem.q
+    cols = [C[act].T]
+    n = problem.n
+    if act_b.size:
+        cols.append(np.eye(n)[:, act_b])
+    B = np.hstack(cols)
+    d = np.zeros(C.shape[0])
+    d_box = np.zeros(n if act_b.size else 0)
+    if B.shape[1]:
+        sol = np.linalg.lstsq(B, -grad, rcond=None)[0]
+        k = int(act.sum())
+        d[act] = sol[:k]
+        if act_b.size:
+            d_box[act_b] = sol[k:]
+    return d, d_box
+
+
+def kkt_residuals(
+    problem: Problem, x: Array, y: Array | None, z: Array | None, z_box: Array | None
+) -> tuple[KKT, bool]:
+    """The relative KKT residuals of ``x`` with the duals ``(y, z, z_box)``; the flag says whether they were estimated.
+
+    Missing duals (None where the problem has such rows) are replaced by :func:`estimate_duals`.
+    Each residual is relative: stationarity to ``1 + max(|P x|, |q|, |C^T d|)``, dual
+    feasibility to ``1 + max |d|``, complementarity (``max |d_i| * |gap_i|``, the gap to the
+    side ``d_i`` pushes against) to ``(1 + max |d|) (1 + max |C x|)``.
+    """
+    C, lo, hi, _ = _rows(problem)
+    has_box = problem.has_bounds
+    missing = (problem.m_in and z is None) or (problem.m_eq and y is None) or (has_box and z_box is None)
+    d_box: Array | None
+    if missing:
+        d, d_box = estimate_duals(problem, x)
+        if not has_box:
+            d_box = None
+    else:
+        d = _stack_duals(problem, y, z)
+        d_box = z_box if has_box else None
+    Px = problem.P @ x
+    grad = Px + problem.q
+    Cd = C.T @ d
+    s = grad + Cd
+    big = max(_MAX(np.abs(Px)), _MAX(np.abs(problem.q)), _MAX(np.abs(Cd)) if Cd.size else 0.0)
+    if d_box is not None:
+        s += d_box
+        big = max(big, _MAX(np.abs(d_box)))
+    stat = float(_MAX(np.abs(s))) / (1.0 + big)
+    if not d.size and d_box is None:
+        return KKT(stat, 0.0, 0.0), bool(missing)
+    r = C @ x
+    dual, comp, d_max, r_max = _sides(d, r, lo, hi)
+    if d_box is not None:
+        lb, ub = _bounds(problem)
+        dual_b, comp_b, db_max, x_max = _sides(d_box, x, lb, ub)
+        dual, comp = max(dual, dual_b), max(comp, comp_b)
+        d_max, r_max = max(d_max, db_max), max(r_max, x_max)
+    return KKT(stat, dual / (1.0 + d_max), comp / ((1.0 + d_max) * (1.0 + r_max))), bool(missing)
+
+
+def _sides(d: Array, r: Array, lo: Array, hi: Array) -> tuple[float, float, float, float]:
+    """``(wrong-sign dual, max |d| * gap, max |d|, max |r|)`` of rows ``lo <= r <= hi`` with duals ``d``."""
+    if not d.size:
+        return 0.0, 0.0, 0.0, 0.0
+    up = np.maximum(d, 0.0)
+    down = np.maximum(-d, 0.0)
+    no_hi = hi >= INF
+    no_lo = lo <= -INF
+    wrong = max(_MAX(np.where(no_hi, up, 0.0)), _MAX(np.where(no_lo, down, 0.0)))
+    gap_hi = np.where(no_hi, 0.0, np.abs(hi - r))
+    gap_lo = np.where(no_lo, 0.0, np.abs(r - lo))
+    comp = max(_MAX(up * gap_hi), _MAX(down * gap_lo))
+    return float(wrong), float(comp), float(_MAX(np.abs(d))), float(_MAX(np.abs(r)))
