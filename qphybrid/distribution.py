@@ -32,7 +32,7 @@ With ``SoftConstraints(torque_limits=True)`` the torque box is the QP's soft box
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -145,7 +145,7 @@ def _free_object_directions(assembly: Assembly, q: Array) -> tuple[int, ...] | N
 
 
 #: How much further than the phase-one relaxation the limits move for the compromise of an infeasible demand.
-RELAXATION_MARGIN = 1e-6
+RELAXATION_MARGIN = 1e-3
 #: Largest slack of a soft row (N, N m) that still counts as feasible.
 SLACK_TOL = 1e-9
 
@@ -209,6 +209,10 @@ def distribute_load(
     else:
         raise ParameterError(f"solver must be a name or a QPSolver, got {type(solver).__name__}")
     reduced = ReducedSolver(base)
+    # the solver works on the null space of the equalities: the augmented-Lagrangian term (zero there) and
+    # the null-space regularization (zero once the self-motion is pinned) would only add round-off to it
+    w = weights if weights is not None else Weights()
+    w = replace(w, augmented=0.0, regularization=0.0)
     S = _free_object_directions(assembly, qa)
     tasks: tuple[AccelerationTask, ...] = (ObjectAccelerationTask(a_o, rows=S, hard=True),)
 
@@ -219,7 +223,7 @@ def distribute_load(
             solver=reduced,
             torque_limits=torque_limits,
             soft_constraints=soft_c,
-            weights=weights,
+            weights=w,
         )
 
     qp = build(soft)

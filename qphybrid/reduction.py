@@ -4,23 +4,28 @@ r"""A QP solved on the null space of its equalities, in scaled variables (``docs
 
     minimize ``1/2 x^T P x + q^T x``  s.t.  ``A x = b``, ``h_lower <= G x <= h``, ``lb <= x <= ub``,
 
-it solves the equalities exactly once (an SVD of ``A``: rank-revealing, so dependent rows are
-harmless and inconsistent ones are reported), writes ``x = x_p + N w`` with ``N`` an
-orthonormal basis of ``null(A)``, and hands the inner solver the problem in ``w`` alone:
+it equilibrates the variables (:func:`equilibrate`: every column of ``A`` of unit size, so
+units do not matter), solves the equalities exactly once (an SVD: rank-revealing, so dependent
+rows are harmless and inconsistent ones are reported), writes ``x = c (x_p + N w)`` with ``N``
+an orthonormal basis of the null space (a variable no equality touches keeps its own column),
+and hands the inner solver the problem in ``w`` alone:
 
-- **variables** ``w = D u``: each column scaled by its curvature, ``d_j = s / sqrt((N^T P N)_jj)``,
-  and all of them by a reference ``s``: the median distance from ``x_p`` to the rows' sides
-  (the size of the unconstrained step when there are no rows), so that the bounds are of order
-  one in ``u``, and ``diag(P_u) = 1``;
-- **objective** multiplied by ``1 / s^2`` (it does not move the minimizer);
+- **variables** ``w = T u``, ``T`` the whitening of the reduced Hessian ``N^T P N`` (after a
+  Jacobi scaling, its eigenvectors over the square roots of its eigenvalues), times a
+  reference ``s``: the median distance from ``x_p`` to the rows' sides (the unconstrained step
+  when there are no rows).  The solver's Hessian is then the identity, whatever the metric
+  and the units, and the rows' sides are of order one in ``u``; a direction without
+  curvature (a flat objective along it) is scaled by its rows instead;
+- **objective** divided by ``s^2`` (it does not move the minimizer);
 - **inequality rows** (the bounds become rows) divided by their largest coefficient.
 
 The answer is mapped back, ``x = x_p + N D u``; the inequality duals are rescaled, the equality
 duals follow from stationarity (``A^T y = -(P x + q + G^T z + z_box)``, exact in ``range(A^T)``),
 and the wrapper's own :meth:`~qphybrid.backends.base.QPSolver.solve` checks feasibility and the
 KKT conditions on the original problem, as for any backend.  :attr:`ReducedSolver.condition`
-is the condition number of ``P_u`` of the last solve (``docs/qp.md`` documents its range on
-the load-distribution problems).
+is the condition number of the KKT matrix of the last solve's reduced problem at its active
+rows, ``[[P_u, G_A^T], [G_A, 0]]`` (``docs/qp.md`` documents its range on the
+load-distribution problems).
 
 :func:`phase_one` is the feasibility test of the same reduced rows: the smallest uniform
 relaxation ``t`` of every inequality (relative to ``1 + max |bound|`` of its row) for which the
@@ -44,25 +49,40 @@ from qphybrid.backends.base import QPSolver
 from qphybrid.errors import QPSolveError
 from qphybrid.problem import INF, Array, Problem, QPResult, WarmStart, _Raw
 
-__all__ = ["ReducedSolver", "Reduction", "phase_one", "reduce", "relax", "relaxation_units"]
+__all__ = [
+    "ReducedSolver",
+    "Reduction",
+    "equilibrate",
+    "kkt_condition",
+    "phase_one",
+    "reduce",
+    "relax",
+    "relaxation_units",
+]
 
 #: Singular values of ``A`` below this times the largest count as zero (dependent equality rows).
 RANK_TOL = 1e-10
 #: Largest accepted residual of the equalities at their least-squares point, relative to ``1 + |b|``.
 CONSISTENCY_TOL = 1e-9
-#: Curvature below this times the largest one counts as none (the column is then scaled by its rows).
+#: Curvature below this times its round-off scale (a column) or the largest (an eigenvalue) counts as none.
 FLAT_TOL = 1e-12
+#: A reduced row counts as active (for :func:`kkt_condition`) when its dual exceeds this, relative.
+ACTIVE_DUAL_TOL = 1e-9
 
 
 @dataclass(frozen=True, eq=False)
 class Reduction:
-    """``x = x_p + N (d * u)``, and the rows ``lo <= G_u u <= hi`` with ``G_u = diag(r) G_w diag(d)``.
+    """``x = c * (x_p + N T u)``, the objective ``1/2 u^T P_u u + q_u^T u``, the rows ``lo <= G_u u <= hi``.
 
     Attributes:
-        x_p: the least-squares (minimum-norm) solution of ``A x = b``.
-        N: orthonormal basis of ``null(A)`` (``n x k``).
-        U_r, s_r, V_r: the range part of the SVD of ``A`` (for the equality duals).
-        d: column scales (``k``).
+        scaled: the problem in the equilibrated variables ``x / c`` (what ``x_p``, ``N`` refer to).
+        c: the equilibration of the original variables (``n``).
+        x_p: the least-squares (minimum-norm) solution of the scaled equalities.
+        N: orthonormal basis of their null space (``n x k``); a variable that no equality
+            touches keeps its own column.
+        U_r, s_r, V_r: the range part of the SVD of the scaled ``A`` (for the equality duals).
+        T: the variables' transform ``w = T u`` (``k x k``, :func:`_whitening`).
+        P_u, q_u: the reduced objective in ``u``, divided by ``objective_scale``.
         G_w: the inequality rows in ``w`` (``G N``, then ``N`` for the bounds), unscaled.
         lo_w, hi_w: their bounds, shifted by ``x_p`` (infinite where a side is absent).
         r: row scales (``1 / max |G_u row|``; 0 for a row with no finite side, which is dropped).
@@ -70,12 +90,16 @@ class Reduction:
         objective_scale: ``s^2``, the objective's divisor.
     """
 
+    scaled: Problem
+    c: Array
     x_p: Array
     N: Array
     U_r: Array
     s_r: Array
     V_r: Array
-    d: Array
+    T: Array
+    P_u: Array
+    q_u: Array
     G_w: Array
     lo_w: Array
     hi_w: Array
@@ -85,27 +109,73 @@ class Reduction:
 
     def x(self, u: Array) -> Array:
         """The original variables of the scaled reduced ``u``."""
-        return self.x_p + self.N @ (self.d * u)
+        return self.c * (self.x_p + self.N @ (self.T @ u))
 
     def rows(self) -> tuple[Array, Array, Array]:
         """``(G_u, lo_u, hi_u)``: the scaled inequality rows in ``u``."""
-        G_u = (self.r[:, None] * self.G_w) * self.d[None, :]
+        G_u = self.r[:, None] * (self.G_w @ self.T)
         return G_u, self.r * self.lo_w, self.r * self.hi_w
 
 
-def reduce(problem: Problem, column_scales: Array | None = None) -> Reduction:
-    """The null-space reduction of ``problem`` (module docstring); ``column_scales`` overrides ``d``.
+def equilibrate(problem: Problem) -> Array:
+    """Scales ``c`` of the original variables: ``1 / max |A_:j|`` where an equality touches ``x_j``.
+
+    Elsewhere ``1 / sqrt(P_jj)`` (or ``1 / max |G_:j|`` when ``P_jj = 0``, else 1).  In ``x / c``
+    every equality column has unit size, so the null-space basis does not depend on the
+    variables' units (rad/s^2 against newtons, metres against millimetres).
+    """
+    n = problem.n
+    c = np.ones(n)
+    col_a = np.max(np.abs(problem.A), axis=0) if problem.m_eq else np.zeros(n)  # type: ignore[arg-type]
+    col_g = np.max(np.abs(problem.G), axis=0) if problem.m_in else np.zeros(n)  # type: ignore[arg-type]
+    diag = np.diag(problem.P)
+    touched = col_a > 0.0
+    c[touched] = 1.0 / col_a[touched]
+    curved = ~touched & (diag > 0.0)
+    c[curved] = 1.0 / np.sqrt(diag[curved])
+    rowed = ~touched & ~curved & (col_g > 0.0)
+    c[rowed] = 1.0 / col_g[rowed]
+    return c
+
+
+def _scaled(problem: Problem, c: Array) -> Problem:
+    """``problem`` in the variables ``x / c``."""
+
+    def cols(M: Array | None) -> Array | None:
+        return None if M is None else M * c[None, :]
+
+    return Problem(
+        (problem.P * c[:, None]) * c[None, :],
+        problem.q * c,
+        cols(problem.G),
+        None if problem.h is None else problem.h.copy(),
+        cols(problem.A),
+        None if problem.b is None else problem.b.copy(),
+        None if problem.lb is None else problem.lb / c,
+        None if problem.ub is None else problem.ub / c,
+        None if problem.h_lower is None else problem.h_lower.copy(),
+    )
+
+
+def reduce(problem: Problem) -> Reduction:
+    """The scaled null-space reduction of ``problem`` (module docstring).
 
     Raises:
         QPSolveError: the equalities have no solution (the residual of their least-squares point
             exceeds :data:`CONSISTENCY_TOL` relative to ``1 + |b|``).
     """
     n = problem.n
-    if problem.m_eq:
-        A, b = cast(Array, problem.A), cast(Array, problem.b)
-        U, s, Vt = np.linalg.svd(A, full_matrices=True)
+    c = equilibrate(problem)
+    sp = _scaled(problem, c)
+    if sp.m_eq:
+        A, b = cast(Array, sp.A), cast(Array, sp.b)
+        touched = np.flatnonzero(np.any(A != 0.0, axis=0))
+        free = np.setdiff1d(np.arange(n), touched)
+        U, s, Vt = np.linalg.svd(A[:, touched], full_matrices=True)
         rank = int(np.count_nonzero(s > RANK_TOL * s[0])) if s.size and s[0] > 0 else 0
-        U_r, s_r, V_r = U[:, :rank], s[:rank], Vt[:rank].T
+        U_r, s_r = U[:, :rank], s[:rank]
+        V_r = np.zeros((n, rank))
+        V_r[touched] = Vt[:rank].T
         x_p = V_r @ ((U_r.T @ b) / s_r)
         res = float(np.max(np.abs(A @ x_p - b)))
         if res > CONSISTENCY_TOL * (1.0 + float(np.max(np.abs(b)))):
@@ -115,23 +185,27 @@ def reduce(problem: Problem, column_scales: Array | None = None) -> Reduction:
                 problem=problem.copy(),
                 solver="reduction",
                 status=f"inconsistent equalities {res:.3e}",
-                x=x_p,
+                x=c * x_p,
             )
-        N = Vt[rank:].T
+        k_t = touched.size - rank
+        N = np.zeros((n, k_t + free.size))
+        N[touched, :k_t] = Vt[rank:].T
+        N[free, k_t:] = np.eye(free.size)
     else:
         x_p, N = np.zeros(n), np.eye(n)
         U_r, s_r, V_r = np.zeros((0, 0)), np.zeros(0), np.zeros((n, 0))
     parts, lo, hi = [], [], []
-    m_in = problem.m_in
+    m_in = sp.m_in
     if m_in:
-        parts.append(problem.G @ N)
-        gx = problem.G @ x_p
-        lo.append((np.full(m_in, -np.inf) if problem.h_lower is None else problem.h_lower) - gx)
-        hi.append(problem.h - gx)
-    if problem.has_bounds:
+        G = cast(Array, sp.G)
+        parts.append(G @ N)
+        gx = G @ x_p
+        lo.append((np.full(m_in, -np.inf) if sp.h_lower is None else sp.h_lower) - gx)
+        hi.append(cast(Array, sp.h) - gx)
+    if sp.has_bounds:
         parts.append(N)
-        lo.append((np.full(n, -np.inf) if problem.lb is None else problem.lb) - x_p)
-        hi.append((np.full(n, np.inf) if problem.ub is None else problem.ub) - x_p)
+        lo.append((np.full(n, -np.inf) if sp.lb is None else sp.lb) - x_p)
+        hi.append((np.full(n, np.inf) if sp.ub is None else sp.ub) - x_p)
     k = N.shape[1]
     G_w = np.vstack(parts) if parts else np.zeros((0, k))
     lo_w = np.concatenate(lo) if lo else np.zeros(0)
@@ -139,39 +213,52 @@ def reduce(problem: Problem, column_scales: Array | None = None) -> Reduction:
     lo_w[lo_w <= -INF] = -np.inf
     hi_w[hi_w >= INF] = np.inf
     keep = np.isfinite(lo_w) | np.isfinite(hi_w)
-    if column_scales is None:
-        d, step = _column_scales(problem, x_p, N, G_w[keep], lo_w[keep], hi_w[keep])
-    else:
-        d, step = column_scales, 1.0
-    row_max = np.max(np.abs(G_w * d[None, :]), axis=1) if k else np.zeros(G_w.shape[0])
+    PN = sp.P @ N
+    H = N.T @ PN
+    H = 0.5 * (H + H.T)
+    g = N.T @ (sp.P @ x_p + sp.q)
+    noise = np.einsum("ij,ij->j", np.abs(N), np.abs(sp.P) @ np.abs(N))  # round-off scale of diag(H)
+    T0 = _whitening(H, noise, G_w[keep])
+    ref = _row_reach(G_w[keep] @ T0, lo_w[keep], hi_w[keep])
+    if ref == 0.0:  # no rows: the size of the unconstrained step
+        ref = float(np.max(np.abs(T0.T @ g))) if k else 0.0
+    ref = ref if ref > 0.0 else 1.0
+    T = T0 * ref
+    S = ref * ref
+    P_u = (T.T @ H @ T) / S
+    row_max = np.max(np.abs(G_w @ T), axis=1) if k else np.zeros(G_w.shape[0])
     r = np.where(row_max > 0.0, 1.0 / np.where(row_max > 0.0, row_max, 1.0), 1.0)
     r[~keep] = 0.0  # rows without bounds: dropped by the caller
-    return Reduction(x_p, N, U_r, s_r, V_r, d, G_w, lo_w, hi_w, r, m_in, step * step)
+    return Reduction(
+        sp, c, x_p, N, U_r, s_r, V_r, T, 0.5 * (P_u + P_u.T), (T.T @ g) / S, G_w, lo_w, hi_w, r, m_in, S
+    )
 
 
-def _column_scales(problem: Problem, x_p: Array, N: Array, G_w: Array, lo: Array, hi: Array) -> tuple[Array, float]:
-    """``(d, s)``: ``d_j = s / sqrt(curvature_j)`` (by the column's rows where it is flat); ``s`` the reference.
+def _whitening(H: Array, noise: Array, G_w: Array) -> Array:
+    """``T0`` with ``T0^T H T0 = I`` on the curved directions of ``H`` (the reduced Hessian).
 
-    ``s`` is the median reach of the rows (:func:`_row_reach`, in the curvature-scaled variables),
-    so that the rows' sides are of order one in ``u``; without rows, the unconstrained step.
+    A Jacobi scaling first (``1 / sqrt(H_jj)``; a column whose curvature is at round-off level,
+    ``H_jj <= FLAT_TOL * noise_j``, gets ``1 / max |its rows|`` instead), then the eigenvectors
+    of the scaled matrix over the square roots of their eigenvalues; an eigenvalue below
+    :data:`FLAT_TOL` times the largest leaves its direction unscaled.
     """
-    k = N.shape[1]
+    k = H.shape[0]
     if not k:
-        return np.ones(0), 1.0
-    curv = np.einsum("ij,ij->j", N, problem.P @ N)
-    top = float(curv.max()) if curv.size else 0.0
-    flat = curv <= FLAT_TOL * top if top > 0 else np.ones(k, dtype=bool)
+        return np.zeros((0, 0))
+    diag = np.diag(H).copy()
+    curved = diag > FLAT_TOL * np.maximum(noise, np.finfo(float).tiny)
     d0 = np.ones(k)
-    d0[~flat] = 1.0 / np.sqrt(curv[~flat])
-    if flat.any():
-        col = np.max(np.abs(G_w[:, flat]), axis=0) if G_w.shape[0] else np.zeros(int(flat.sum()))
-        d0[flat] = np.where(col > 0, 1.0 / np.where(col > 0, col, 1.0), 1.0)
-    ref = _row_reach(G_w * d0[None, :], lo, hi)
-    if ref == 0.0:  # no rows: the size of the unconstrained step
-        g = N.T @ (problem.P @ x_p + problem.q)
-        ref = float(np.max(np.abs(d0 * g))) if g.size else 0.0
-    ref = ref if ref > 0.0 else 1.0
-    return d0 * ref, ref
+    d0[curved] = 1.0 / np.sqrt(diag[curved])
+    if (~curved).any() and G_w.shape[0]:
+        col = np.max(np.abs(G_w[:, ~curved]), axis=0)
+        d0[~curved] = np.where(col > 0, 1.0 / np.where(col > 0, col, 1.0), 1.0)
+    Hs = (d0[:, None] * H) * d0[None, :]
+    lam, V = np.linalg.eigh(0.5 * (Hs + Hs.T))
+    top = float(lam.max()) if lam.size else 0.0
+    ok = lam > FLAT_TOL * top if top > 0.0 else np.zeros(k, dtype=bool)
+    inv_sqrt = np.ones(k)
+    inv_sqrt[ok] = 1.0 / np.sqrt(lam[ok])
+    return np.asarray((d0[:, None] * V) * inv_sqrt[None, :], dtype=float)
 
 
 def _row_reach(G: Array, lo: Array, hi: Array) -> float:
@@ -220,18 +307,12 @@ class ReducedSolver(QPSolver):
     def _solve(self, problem: Problem, warm: WarmStart | None) -> _Raw:
         red = reduce(problem)
         self.reduction = red
-        N, d = red.N, red.d
-        k = N.shape[1]
-        g = N.T @ (problem.P @ red.x_p + problem.q)
+        k = red.N.shape[1]
         scale = red.objective_scale
-        P_u = (d[:, None] * (N.T @ problem.P @ N) * d[None, :]) / scale
-        P_u = 0.5 * (P_u + P_u.T)
-        q_u = d * g / scale
-        self.condition = float(np.linalg.cond(P_u)) if k else 1.0
         G_u, lo_u, hi_u = red.rows()
         keep = red.r > 0.0
         rows = dict(G=G_u[keep], h=hi_u[keep], h_lower=lo_u[keep]) if keep.any() else {}
-        inner_problem = Problem(P_u, q_u, **rows)  # type: ignore[arg-type]
+        inner_problem = Problem(red.P_u, red.q_u, **rows)  # type: ignore[arg-type]
         try:
             res = self.inner.solve(inner_problem)
         except QPSolveError as exc:  # the same failure, on the problem the caller gave
@@ -242,12 +323,13 @@ class ReducedSolver(QPSolver):
                 status=exc.status,
                 x=None if exc.x is None else red.x(np.asarray(exc.x)),
             ) from exc
+        self.condition = kkt_condition(red.P_u, G_u[keep], res.z)
         x = red.x(res.x)
         z_rows = np.zeros(red.G_w.shape[0])
         if res.z is not None:
             z_rows[keep] = red.r[keep] * res.z * scale
         z = z_rows[: red.m_in] if problem.m_in else None
-        z_box = z_rows[red.m_in :] if problem.has_bounds else None
+        z_box = z_rows[red.m_in :] / red.c if problem.has_bounds else None  # bounds on x / c: duals times 1 / c
         y = None
         if problem.m_eq:
             grad = problem.P @ x + problem.q
@@ -255,9 +337,24 @@ class ReducedSolver(QPSolver):
                 grad += cast(Array, problem.G).T @ z
             if z_box is not None:
                 grad += z_box
-            # A^T y = -grad on range(A^T): y = -U_r S_r^-1 V_r^T grad
-            y = -(red.U_r @ ((red.V_r.T @ grad) / red.s_r))
+            # (A C)^T y = -C grad on range: y = -U_r S_r^-1 V_r^T (c * grad)
+            y = -(red.U_r @ ((red.V_r.T @ (red.c * grad)) / red.s_r))
         return _Raw(x, y, z, z_box, True, f"{res.status} (reduced to {k} variables)", res.iterations)
+
+
+def kkt_condition(P: Array, G: Array, z: Array | None) -> float:
+    """The condition number of ``[[P, G_A^T], [G_A, 0]]``, ``G_A`` the rows whose dual is nonzero (``P`` alone if none)."""
+    if z is None or not G.shape[0]:
+        active = np.zeros(0, dtype=np.intp)
+    else:
+        zmax = float(np.max(np.abs(z))) if z.size else 0.0
+        active = np.flatnonzero(np.abs(z) > ACTIVE_DUAL_TOL * max(1.0, zmax))
+    if not P.shape[0]:
+        return 1.0
+    G_A = G[active]
+    m = G_A.shape[0]
+    K = np.block([[P, G_A.T], [G_A, np.zeros((m, m))]])
+    return float(np.linalg.cond(K))
 
 
 def relaxation_units(problem: Problem) -> Array:
@@ -319,7 +416,10 @@ def phase_one(problem: Problem) -> float:
     G_u, lo_u, hi_u = G_u[keep], lo_u[keep], hi_u[keep]
     fin_lo, fin_hi = np.isfinite(lo_u), np.isfinite(hi_u)
     # each side moves by t * unit, in the row's scaled units; t itself is scaled to unit size by c
-    units = red.r[keep] * relaxation_units(problem)[keep]
+    units = relaxation_units(problem)
+    if problem.has_bounds:
+        units[red.m_in :] /= red.c  # a bound on x is a bound on x / c
+    units = red.r[keep] * units[keep]
     c = float(np.median(units))
     k = G_u.shape[1]
     up = np.hstack([G_u[fin_hi], -(units[fin_hi] / c)[:, None]])  # g u - unit t <= hi

@@ -27,6 +27,8 @@ Parameters (:class:`SceneSpec`, all SI unless named otherwise):
   and torques in ``kg <unit>^2 / s^2``.  The physics is the same; a metric that
   is not unit-invariant (``"pinv"``) gives a different answer.
 - ``ndof``: 7 (redundant) or 6 (the seed's square Jacobians).
+- ``table``: 1 puts a rigid table under the box: the plane through the centre of its bottom face
+  (normal world ``z``), a rigid surface contact at that point; 0 (default) has none.
 
 :func:`build_scene` caches on the (hashable, frozen) :class:`SceneSpec`, and the
 closed configuration on its kinematic part, so a worker process builds each
@@ -45,11 +47,12 @@ import pinocchio as pin
 from numpy.typing import NDArray
 
 from formulations.arms import spatial_arm
-from formulations.assembly import Assembly, RigidObject
+from formulations.assembly import Assembly, Contact, RigidObject
 from formulations.closure import closed_configuration
 from formulations.errors import ParameterError, UnknownNameError
 from formulations.grasp import grasp_matrix, virtual_inertia
 from formulations.scenes import two_arm_box
+from formulations.surfaces import Plane
 
 Array = NDArray[np.float64]
 
@@ -90,6 +93,7 @@ class SceneSpec:
     left_effort: float = 1.0
     right_effort: float = 1.0
     length_unit: str = "m"
+    table: int = 0
 
     def __post_init__(self) -> None:
         ndof: object = self.ndof
@@ -97,10 +101,13 @@ class SceneSpec:
             object.__setattr__(self, "ndof", int(ndof))
         if self.ndof not in POSTURE or isinstance(self.ndof, bool):
             raise ParameterError(f"ndof must be one of {sorted(POSTURE)}, got {self.ndof!r}")
+        if isinstance(self.table, bool) or self.table not in (0, 1):
+            raise ParameterError(f"table must be 0 (none) or 1 (a table under the box), got {self.table!r}")
+        object.__setattr__(self, "table", int(self.table))
         if self.length_unit not in LENGTH_UNITS:
             raise UnknownNameError("length unit", self.length_unit, LENGTH_UNITS)
         for f in fields(self):
-            if f.name in ("ndof", "length_unit"):
+            if f.name in ("ndof", "length_unit", "table"):
                 continue
             value = getattr(self, f.name)
             if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
@@ -178,6 +185,16 @@ def _orientation(yaw: float, tilt: float) -> Array:
     return np.asarray(_rot("z", yaw) @ _rot("y", tilt), dtype=float)
 
 
+def _table(spec: SceneSpec, s: float) -> list[Contact]:
+    """The table of ``spec`` (in ``s`` units per metre): the plane through the bottom centre of the posed box."""
+    if not spec.table:
+        return []
+    bottom = np.array([0.0, -spec.asymmetry, -0.5 * BOX_HEIGHT])  # from the CoM, object frame (SI)
+    pose = _object_pose(spec.kinematics(), spec.asymmetry)
+    height = s * float((pose.translation + pose.rotation @ bottom)[2])
+    return [Contact(Plane([0.0, 0.0, 1.0], height, name="table"), "object", s * bottom)]
+
+
 def _assembly(spec: SceneSpec, s: float, asymmetry: float | None = None) -> Assembly:
     """The assembly of ``spec`` in ``s`` units per metre (``asymmetry`` overrides the spec's)."""
     e = spec.asymmetry if asymmetry is None else asymmetry
@@ -192,6 +209,7 @@ def _assembly(spec: SceneSpec, s: float, asymmetry: float | None = None) -> Asse
         right_base=s * np.array([0.0, -BASE_Y, 0.0]),
         half_width=s * w,
         offset=s * e,
+        surfaces=_table(spec, s) if asymmetry is None else (),
     )
 
 
