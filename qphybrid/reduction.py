@@ -229,9 +229,7 @@ def reduce(problem: Problem) -> Reduction:
     row_max = np.max(np.abs(G_w @ T), axis=1) if k else np.zeros(G_w.shape[0])
     r = np.where(row_max > 0.0, 1.0 / np.where(row_max > 0.0, row_max, 1.0), 1.0)
     r[~keep] = 0.0  # rows without bounds: dropped by the caller
-    return Reduction(
-        sp, c, x_p, N, U_r, s_r, V_r, T, 0.5 * (P_u + P_u.T), (T.T @ g) / S, G_w, lo_w, hi_w, r, m_in, S
-    )
+    return Reduction(sp, c, x_p, N, U_r, s_r, V_r, T, 0.5 * (P_u + P_u.T), (T.T @ g) / S, G_w, lo_w, hi_w, r, m_in, S)
 
 
 def _whitening(H: Array, noise: Array, G_w: Array) -> Array:
@@ -343,7 +341,7 @@ class ReducedSolver(QPSolver):
 
 
 def kkt_condition(P: Array, G: Array, z: Array | None) -> float:
-    """The condition number of ``[[P, G_A^T], [G_A, 0]]``, ``G_A`` the rows whose dual is nonzero (``P`` alone if none)."""
+    """The condition number of ``[[P, G_A^T], [G_A, 0]]``, ``G_A`` the rows with a nonzero dual (``P`` if none)."""
     if z is None or not G.shape[0]:
         active = np.zeros(0, dtype=np.intp)
     else:

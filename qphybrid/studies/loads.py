@@ -83,7 +83,7 @@ PARAMETERS: Final[dict[str, Parameter]] = {
     "left_effort": Parameter(float, 1.0, "", "left arm's effort limits relative to the built-in arm"),
     "right_effort": Parameter(float, 1.0, "", "right arm's effort limits relative to the built-in arm"),
     "length_unit": Parameter(str, "m", "", "unit the problem is written in: " + ", ".join(LENGTH_UNITS)),
-    "table": Parameter(int, 0, "", "1: a rigid table under the box's bottom centre (it carries what the metric lets it)"),
+    "table": Parameter(int, 0, "", "1: a rigid table under the box's bottom centre (it carries what it can)"),
     **{a: Parameter(float, 0.0, "m/s^2", f"object CoM acceleration, {a[-1]}") for a in ACCELERATIONS[:3]},
     **{a: Parameter(float, 0.0, "rad/s^2", f"object angular acceleration, {a[-1]}") for a in ACCELERATIONS[3:]},
     "metric": Parameter(str, "pinv", "", "load-sharing metric: " + ", ".join(STUDY_METRICS)),
