@@ -11,8 +11,10 @@ active, ``z_i < 0`` when its lower side is), a point ``x`` is optimal if and onl
 - **complementarity**: a row's dual is zero unless the side it pushes against is active.
 
 :func:`kkt_residuals` measures the three dual conditions, each relative to the size of the
-terms it compares (a normwise measure, like :meth:`Problem.violation`), in a few vectorized
-products on the arrays already there.  A backend that returns no duals gets least-squares
+terms it compares, so that no scaling of the objective, the variables or the rows changes
+them; complementarity is measured as the duality gap against the objective's size, so a
+point that passes is within about that relative distance of the optimal cost.  A few
+vectorized products on the arrays already there.  A backend that returns no duals gets least-squares
 duals of the rows active at ``x`` (:func:`estimate_duals`); a point that is not optimal then
 shows as a stationarity residual.
 """
@@ -124,9 +126,15 @@ def kkt_residuals(
     """The relative KKT residuals of ``x`` with the duals ``(y, z, z_box)``; the flag says whether they were estimated.
 
     Missing duals (None where the problem has such rows) are replaced by :func:`estimate_duals`.
-    Each residual is relative: stationarity to ``1 + max(|P x|, |q|, |C^T d|)``, dual
-    feasibility to ``1 + max |d|``, complementarity (``max |d_i| * |gap_i|``, the gap to the
-    side ``d_i`` pushes against) to ``(1 + max |d|) (1 + max |C x|)``.
+    Each residual is relative, and none changes when the objective, a variable or a row is
+    multiplied by a constant:
+
+    - stationarity: ``max |P x + q + C^T d|`` over ``max(|P x|, |q|, |C^T d|)``, the largest of
+      the terms that must cancel;
+    - dual feasibility: the largest wrong-sign dual over the largest dual;
+    - complementarity: ``sum |d_i| gap_i`` (``gap_i`` the distance to the side ``d_i`` pushes
+      against: the duality gap, what the point can lose in objective) over the size of the
+      objective's terms, ``max(|x^T P x|, |q^T x|, sum |d_i side_i|)``.
     """
     C, lo, hi, _ = _rows(problem)
     has_box = problem.has_bounds
@@ -147,21 +155,25 @@ def kkt_residuals(
     if d_box is not None:
         s += d_box
         big = max(big, _MAX(np.abs(d_box)))
-    stat = float(_MAX(np.abs(s))) / (1.0 + big)
+    worst = float(_MAX(np.abs(s)))
+    stat = worst / big if big > 0.0 else worst
     if not d.size and d_box is None:
         return KKT(stat, 0.0, 0.0), bool(missing)
     r = C @ x
-    dual, comp, d_max, r_max = _sides(d, r, lo, hi)
+    wrong, gap, side, d_max = _sides(d, r, lo, hi)
     if d_box is not None:
         lb, ub = _bounds(problem)
-        dual_b, comp_b, db_max, x_max = _sides(d_box, x, lb, ub)
-        dual, comp = max(dual, dual_b), max(comp, comp_b)
-        d_max, r_max = max(d_max, db_max), max(r_max, x_max)
-    return KKT(stat, dual / (1.0 + d_max), comp / ((1.0 + d_max) * (1.0 + r_max))), bool(missing)
+        wrong_b, gap_b, side_b, db_max = _sides(d_box, x, lb, ub)
+        wrong, gap, side, d_max = max(wrong, wrong_b), gap + gap_b, side + side_b, max(d_max, db_max)
+    size = max(abs(float(x @ Px)), abs(float(problem.q @ x)), side)
+    return (
+        KKT(stat, wrong / d_max if d_max > 0.0 else 0.0, gap / size if size > 0.0 else gap),
+        bool(missing),
+    )
 
 
 def _sides(d: Array, r: Array, lo: Array, hi: Array) -> tuple[float, float, float, float]:
-    """``(wrong-sign dual, max |d| * gap, max |d|, max |r|)`` of rows ``lo <= r <= hi`` with duals ``d``."""
+    """``(largest wrong-sign dual, sum |d_i| gap_i, sum |d_i side_i|, max |d|)`` of rows ``lo <= r <= hi``."""
     if not d.size:
         return 0.0, 0.0, 0.0, 0.0
     up = np.maximum(d, 0.0)
@@ -169,7 +181,8 @@ def _sides(d: Array, r: Array, lo: Array, hi: Array) -> tuple[float, float, floa
     no_hi = hi >= INF
     no_lo = lo <= -INF
     wrong = max(_MAX(np.where(no_hi, up, 0.0)), _MAX(np.where(no_lo, down, 0.0)))
-    gap_hi = np.where(no_hi, 0.0, np.abs(hi - r))
-    gap_lo = np.where(no_lo, 0.0, np.abs(r - lo))
-    comp = max(_MAX(up * gap_hi), _MAX(down * gap_lo))
-    return float(wrong), float(comp), float(_MAX(np.abs(d))), float(_MAX(np.abs(r)))
+    hi_f = np.where(no_hi, 0.0, hi)
+    lo_f = np.where(no_lo, 0.0, lo)
+    gap = float(up @ np.where(no_hi, 0.0, np.abs(hi_f - r)) + down @ np.where(no_lo, 0.0, np.abs(r - lo_f)))
+    side = float(up @ np.abs(hi_f) + down @ np.abs(lo_f))
+    return float(wrong), gap, side, float(_MAX(np.abs(d)))

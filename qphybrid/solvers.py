@@ -16,10 +16,13 @@ objects, because a controller solves a QP of the same shape at every step:
 - An unknown or uninstalled name raises
   :class:`~qphybrid.errors.SolverNotFound`, whose message lists the installed
   names and how to install the rest.
-- Every failure of a backend (an exception, no solution, a failure status, or a
-  point that violates the constraints beyond ``feasibility_tol``, which is
-  checked here for every backend) raises :class:`~qphybrid.errors.QPSolveError`
+- Every failure of a backend (an exception, no solution, a failure status, a
+  point that violates the constraints beyond ``feasibility_tol``, or one that
+  fails the KKT check of :mod:`qphybrid.optimality` beyond ``optimality_tol``,
+  both checked here for every backend) raises :class:`~qphybrid.errors.QPSolveError`
   carrying a copy of the problem.
+- ``get_solver(name, fallback=other)`` answers with ``other`` when ``name``
+  fails (:class:`FallbackSolver`).
 
 Problem form (qpsolvers' plus optional two-sided inequality rows)::
 
@@ -75,6 +78,7 @@ from qphybrid.backends.casadi import _casadi_options as _casadi_options
 from qphybrid.backends.casadi import _merge as _merge
 from qphybrid.backends.daqp import _DAQP_STATUS as _DAQP_STATUS
 from qphybrid.backends.daqp import DaqpSolver
+from qphybrid.backends.fallback import FallbackSolver
 from qphybrid.backends.osqp import OsqpSolver
 from qphybrid.backends.piqp import PiqpSolver
 from qphybrid.backends.proxqp import ProxqpSolver
@@ -219,17 +223,25 @@ def unregister_solver(name: str) -> None:
     del _REGISTRY[name]
 
 
-def get_solver(name: str, **options: Any) -> QPSolver:
+def get_solver(name: str, *, fallback: str | None = None, **options: Any) -> QPSolver:
     """A persistent solver object for ``name`` (see :func:`available_solvers`).
 
     Args:
         name: e.g. ``"daqp"``, ``"proxqp"``, ``"quadprog"``, ``"casadi:qpoases"``.
-        **options: ``feasibility_tol`` (default 1e-6) and backend settings.
+        fallback: another solver's name: a :class:`FallbackSolver` that solves with it
+            whenever ``name`` fails (its default settings; ``options`` are ``name``'s).
+        **options: ``feasibility_tol``, ``optimality_tol`` (default 1e-6 each) and backend settings.
 
     Raises:
-        SolverNotFound: ``name`` is unknown or not installed; the message lists
-            the installed solvers and how to install the rest.
+        SolverNotFound: ``name`` (or ``fallback``) is unknown or not installed; the message
+            lists the installed solvers and how to install the rest.
+        ParameterError: ``fallback`` equals ``name``.
     """
+    if fallback is not None:
+        if fallback == name:
+            raise ParameterError(f"fallback must differ from the solver, got {fallback!r} for both")
+        second = get_solver(fallback)
+        return FallbackSolver(get_solver(name, **options), second)
     if not isinstance(name, str):
         raise SolverNotFound(name, available_solvers(), "Solver names are strings such as 'daqp'.")
     if name in _REGISTRY:
@@ -254,6 +266,7 @@ __all__ = [
     "CASADI_CANDIDATES",
     "CasadiSolver",
     "DaqpSolver",
+    "FallbackSolver",
     "OsqpSolver",
     "PiqpSolver",
     "Problem",

@@ -81,6 +81,7 @@ def _study_loads(args: argparse.Namespace) -> int:
 
     from formulations.errors import QPHybridError
     from qphybrid.studies import STANDARD_STUDIES, Study, grid_study, load_study, run
+    from qphybrid.studies.loads import failure_summary
     from qphybrid.studies.figures import first_limit_payloads, make_figures
 
     parser: argparse.ArgumentParser = args.parser
@@ -115,8 +116,8 @@ def _study_loads(args: argparse.Namespace) -> int:
         table.to_parquet(path, index=False)
     failed = int((table["error"] != "").sum())
     print(f"table: {path} ({len(table)} rows, {table.shape[1]} columns, {failed} failed points)")
-    if failed:
-        print(f"  first failure: {table.loc[table['error'] != '', 'error'].iloc[0]}")
+    for line in failure_summary(table):
+        print(f"  {line}")
     moving = int((table["qdd_max"] > 1e-6).sum())
     if moving:
         print(
@@ -131,8 +132,11 @@ def _study_loads(args: argparse.Namespace) -> int:
             print(f"figure {name}: skipped ({why})")
         if "first_limit" in figures.written:
             limits = first_limit_payloads(table)
+            lost = table.loc[table["error"] != "", "metric"].value_counts()
             for row in limits.itertuples():
                 where = f"{row.first_limit:.1f} kg ({row.binding})" if row.first_limit == row.first_limit else "none"
+                if lost.get(row.metric, 0):
+                    where += f" ({lost[row.metric]} {row.metric!r} rows failed and are not in it)"
                 print(f"  first torque limit, {row.metric:>7}{', ' + row.condition if row.condition else ''}: {where}")
     return 0
 

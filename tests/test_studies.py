@@ -28,7 +28,7 @@ from qphybrid.studies import (
     run,
 )
 from qphybrid.studies.figures import first_limit_payloads, make_figures
-from qphybrid.studies.loads import resolve
+from qphybrid.studies.loads import check_points, failure_reason, failure_summary, resolve
 from qphybrid.studies.scene import closed_posture
 from sim.cli import main
 
@@ -253,6 +253,13 @@ def test_grid_text_is_read():
     assert study.kind == "random" and study.parameters["payload"] == Uniform(1.0, 10.0)
 
 
+def test_words_are_taken_as_written_so_casadi_solvers_can_be_named():
+    grid = parse_grid("solver=daqp,casadi:qpoases,metric=torque")
+    assert grid == {"solver": ["daqp", "casadi:qpoases"], "metric": ["torque"]}
+    with pytest.raises(UnknownNameError, match="unknown study metric 'pinv:inertia'"):
+        check_points(grid_study("metric=pinv:inertia").points())
+
+
 @pytest.mark.parametrize(
     ("spec", "token", "why"),
     [
@@ -263,7 +270,6 @@ def test_grid_text_is_read():
         ("3,payload=2", "3", "a value before any 'name='"),
         ("=3", "=3", "no parameter name"),
         ("payload=", "payload=", "no value for 'payload'"),
-        ("metric=pinv:inertia", "metric=pinv:inertia", "takes words"),
         ("ndof=6.5", "ndof=6.5", "takes integers"),
         ("payload=1,payload=2", "payload=2", "given twice"),
     ],
@@ -311,3 +317,35 @@ def test_cli_bad_input_is_a_usage_error(argv, message, capsys, tmp_path):
         main(["study", "loads", "--out", str(tmp_path), "--no-progress", *argv])
     assert exc.value.code == 2
     assert message in capsys.readouterr().err
+
+
+def test_cli_counts_failed_rows_with_their_reasons(tmp_path, capsys):
+    from qphybrid.backends.base import QPSolver
+    from qphybrid.solvers import available_solvers, register_solver, unregister_solver
+
+    class _Broken(QPSolver):
+        def _solve(self, problem, warm):
+            raise RuntimeError("out of order")
+
+    casadi = next(n for n in available_solvers() if n.startswith("casadi:"))
+    register_solver("test:broken", _Broken)
+    try:
+        grid = f"payload=2,10,metric=pinv,torque,solver=test:broken,{casadi}"
+        main(["study", "loads", "--grid", grid, "--executor", "serial", "--out", str(tmp_path), "--no-progress"])
+    finally:
+        unregister_solver("test:broken")
+    out = capsys.readouterr().out
+    assert "(8 rows, " in out and "4 failed points" in out
+    assert "4 of 8 rows failed:" in out
+    for metric in ("pinv", "torque"):
+        assert f"2 of 2 '{metric}' rows with solver 'test:broken': QPSolveError: solver 'test:broken' failed on a load" in out
+    table = pd.read_parquet(tmp_path / "loads.parquet")
+    assert set(table["solver"]) == {"test:broken", casadi}
+    assert (table.loc[table["solver"] == casadi, "error"] == "").all()  # the CasADi rows are solved
+    assert failure_summary(table[table["solver"] == casadi]) == []
+
+
+def test_failure_reasons_are_short():
+    err = "QPSolveError: solver 'x' failed: status 3; problem with n=6 (on its null-space reduction to 6 variables)"
+    assert failure_reason(err) == "QPSolveError: solver 'x' failed: status 3"
+    assert failure_reason("ClosureError") == "ClosureError"

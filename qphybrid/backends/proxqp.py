@@ -16,11 +16,21 @@ class ProxqpSolver(QPSolver):
     """ProxSuite's ``proxqp.dense.QP``: ``init`` once, ``update`` each step, warm start from the last result.
 
     Defaults ``eps_abs=1e-9``, ``eps_rel=0`` (ProxQP's own default, 1e-3, is too
-    loose for a controller); options are ``qp.settings`` attributes.
+    loose for a controller), and the duality gap checked to the same tolerance
+    (``check_duality_gap``: without it ProxQP stops with duals whose complementarity
+    is off by up to 1e-5, which the KKT check then refuses); options are
+    ``qp.settings`` attributes.
     """
 
     def __init__(self, name: str = "proxqp", **options: Any) -> None:
-        opts = {"eps_abs": 1e-9, "eps_rel": 0.0, "max_iter": 10000}
+        opts = {
+            "eps_abs": 1e-9,
+            "eps_rel": 0.0,
+            "max_iter": 10000,
+            "check_duality_gap": True,
+            "eps_duality_gap_abs": 1e-9,
+            "eps_duality_gap_rel": 0.0,
+        }
         opts.update(options)
         super().__init__(name, **opts)
         from proxsuite import proxqp

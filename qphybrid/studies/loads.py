@@ -244,6 +244,33 @@ def _nan_row(ndof: int) -> dict[str, Any]:
     return row
 
 
+# --------------------------------------------------------------------------- failed rows
+
+
+def failure_reason(error: str) -> str:
+    """The short form of a row's ``error``: its type and first clause (what the summary groups by)."""
+    kind, _, text = error.partition(": ")
+    clause = text.split(";")[0].split(" (on its null-space")[0]
+    return f"{kind}: {clause[:120]}" if text else kind
+
+
+def failure_summary(table: Any) -> list[str]:
+    """Lines that count the failed rows of a study table, per metric and solver, with their reasons.
+
+    ``table`` is what :func:`qphybrid.studies.run` returns.  Empty when no row failed.
+    """
+    failed = table[table["error"] != ""]
+    if failed.empty:
+        return []
+    lines = [f"{len(failed)} of {len(table)} rows failed:"]
+    reasons = failed["error"].map(failure_reason)
+    groups = failed.assign(reason=reasons).groupby(["metric", "solver", "reason"], sort=True).size()
+    for (metric, solver, reason), count in groups.items():
+        total = int(((table["metric"] == metric) & (table["solver"] == solver)).sum())
+        lines.append(f"  {count} of {total} {metric!r} rows with solver {solver!r}: {reason}")
+    return lines
+
+
 # --------------------------------------------------------------------------- standard sweeps
 
 #: The standard sweeps of issue 7, by name (see :func:`load_study`).
@@ -365,9 +392,10 @@ def _add_values(out: dict[str, list[Any] | Uniform], name: str, text: str, token
     values = out[name]
     if isinstance(values, Uniform):
         raise GridSyntaxError(token, f"{name!r} is already a range {values.low}:{values.high}; add no more values")
+    if kind is str:  # words are taken as they are: a solver name such as casadi:qpoases has a colon
+        values.append(text)
+        return
     if ":" in text:
-        if kind is str:
-            raise GridSyntaxError(token, f"{name!r} takes words, not a range")
         parts = text.split(":")
         if len(parts) not in (2, 3):
             raise GridSyntaxError(token, "a range is low:high:count (or low:high with --samples)")
@@ -384,9 +412,6 @@ def _add_values(out: dict[str, list[Any] | Uniform], name: str, text: str, token
             raise GridSyntaxError(token, f"the count must be a positive integer, got {parts[2]!r}")
         grid = [low] if count == 1 else _linspace(low, high, int(count))
         values.extend(int(v) if kind is int else v for v in grid)
-        return
-    if kind is str:
-        values.append(text)
         return
     x = _number(token, text)
     if kind is int:
@@ -438,6 +463,8 @@ __all__ = [
     "GridSyntaxError",
     "Parameter",
     "check_points",
+    "failure_reason",
+    "failure_summary",
     "grid_study",
     "load_point",
     "load_study",

@@ -1,0 +1,122 @@
+"""The KKT check of every solve (``qphybrid.optimality``), and the fallback solver.
+
+References: the hand-solved QP of ``tests/test_solvers.py`` (its exact primal and duals), and
+backends that return chosen points and duals, so that each KKT condition can be broken alone.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from formulations.errors import ParameterError
+from qphybrid.errors import QPSolveError, SolverNotFound
+from qphybrid.optimality import KKT, estimate_duals, kkt_residuals
+from qphybrid.solvers import FallbackSolver, Problem, QPSolver, _Raw, available_solvers, get_solver
+from tests.test_solvers import random_problem, registered, tiny_problem  # noqa: F401  (a fixture)
+
+
+class _Fixed(QPSolver):
+    """A backend that answers with a given point and duals, claiming success."""
+
+    def __init__(self, name: str, x, y=None, z=None, z_box=None, **options) -> None:
+        super().__init__(name, **options)
+        self.answer = (np.asarray(x, float), y, z, z_box)
+
+    def _solve(self, problem, warm):
+        x, y, z, zb = self.answer
+        return _Raw(x.copy(), y, z, zb, True, "claimed optimal", 1)
+
+
+def test_the_exact_optimum_has_zero_residuals():
+    prob, x, y, z_box = tiny_problem()
+    kkt, estimated = kkt_residuals(prob, x, y, np.zeros(1), z_box)
+    assert not estimated
+    assert max(kkt) < 1e-15
+    res = _Fixed("exact", x, y, np.zeros(1), z_box).solve(prob)
+    assert isinstance(res.kkt, KKT) and max(res.kkt) < 1e-15 and not res.duals_estimated
+
+
+def test_a_feasible_point_that_is_not_the_optimum_fails_stationarity():
+    prob, x, y, z_box = tiny_problem()
+    other = np.array([0.6, 0.4])  # on the equality and within every bound, but not optimal
+    assert prob.violation(other) == 0.0
+    y_ls = np.array([-1.5])  # no inequality dual (none is active at this point): stationarity cannot hold
+    kkt, _ = kkt_residuals(prob, other, y_ls, np.zeros(1), np.zeros(2))
+    # P x + q + A^T y = (0.9, -1.8) against the largest term |P x| = 1.4 (|q| = 1, |A^T y| = 1.5)
+    assert kkt.stationarity == pytest.approx(1.8 / 1.5) and kkt.complementarity == 0.0
+    with pytest.raises(QPSolveError, match=r"not optimal: stationarity residual [0-9.e+-]+ \(relative\) > optimality_tol") as exc:
+        _Fixed("near", other, y_ls, np.zeros(1), np.zeros(2)).solve(prob)
+    assert exc.value.status.startswith("not optimal: stationarity")
+    np.testing.assert_array_equal(exc.value.x, other)
+
+
+def test_a_dual_of_the_wrong_sign_fails_dual_feasibility():
+    # min 1/2 x^2 - x s.t. x <= 2 (inactive): optimum x = 1, z = 0.  A dual pushing on a side that does
+    # not exist (h_lower = -inf) breaks dual feasibility even when stationarity is patched with q.
+    prob = Problem(np.eye(1), np.array([-1.0]), G=np.eye(1), h=np.array([2.0]))
+    kkt, _ = kkt_residuals(prob, np.array([1.5]), None, np.array([-0.5]), None)
+    assert kkt.stationarity < 1e-15  # 1.5 - 1 - 0.5 = 0
+    assert kkt.dual_feasibility == pytest.approx(1.0)  # the only dual, all of it of the wrong sign
+    with pytest.raises(QPSolveError, match="not optimal: dual feasibility residual"):
+        _Fixed("sign", [1.5], None, np.array([-0.5])).solve(prob)
+
+
+def test_a_dual_on_an_inactive_row_fails_complementarity():
+    # min 1/2 x^2 s.t. x <= 1: x = 0.5 with z = -0.5 would be stationary only with a lower side; give the
+    # row a far lower side: the dual is of the right sign but the row is 1.5 from it
+    prob = Problem(np.eye(1), np.zeros(1), G=np.eye(1), h=np.array([1.0]), h_lower=np.array([-1.0]))
+    kkt, _ = kkt_residuals(prob, np.array([0.5]), None, np.array([-0.5]), None)
+    assert kkt.stationarity < 1e-15 and kkt.dual_feasibility == 0.0
+    # duality gap |z| * 1.5 against the objective's size max(x P x = 0.25, |z| * |lower| = 0.5)
+    assert kkt.complementarity == pytest.approx(0.5 * 1.5 / 0.5)
+    with pytest.raises(QPSolveError, match="not optimal: complementarity residual"):
+        _Fixed("compl", [0.5], None, np.array([-0.5])).solve(prob)
+
+
+def test_missing_duals_are_estimated_and_still_catch_a_wrong_point():
+    prob, x, *_ = tiny_problem()
+    res = _Fixed("no duals", x).solve(prob)  # the optimum, without duals
+    assert res.duals_estimated and max(res.kkt) < 1e-12
+    d, d_box = estimate_duals(prob, x)
+    np.testing.assert_allclose(d, [0.0, -2.325], atol=1e-12)  # [z; y] of the hand solution
+    np.testing.assert_allclose(d_box, [0.0, 2.6], atol=1e-12)
+    with pytest.raises(QPSolveError, match=r"not optimal: .* \(duals estimated: the backend returned none\)"):
+        _Fixed("no duals", [0.6, 0.4]).solve(prob)
+
+
+@pytest.mark.parametrize("name", available_solvers())
+def test_every_backend_passes_the_check_on_random_qps(name):
+    for seed in (1, 2, 3):
+        res = get_solver(name).solve(random_problem(seed))
+        assert res.kkt is not None and max(res.kkt) <= 1e-6
+
+
+def test_optimality_tol_is_validated_and_used():
+    prob, x, y, z_box = tiny_problem()
+    with pytest.raises(ParameterError, match="optimality_tol must be a positive number, got -1"):
+        get_solver("daqp", optimality_tol=-1)
+    loose = _Fixed("loose", [0.6, 0.4], y, np.zeros(1), z_box, optimality_tol=1.0)
+    assert loose.solve(prob).x[0] == 0.6  # a tolerance of 1 accepts it
+
+
+def test_a_fallback_solver_answers_when_the_first_fails(registered):  # noqa: F811
+    registered("test:wrong", lambda name, **kw: _Fixed(name, [0.6, 0.4], **kw))
+    prob, x, *_ = tiny_problem()
+    solver = get_solver("test:wrong", fallback="quadprog")
+    assert isinstance(solver, FallbackSolver) and solver.name == "test:wrong"
+    res = solver.solve(prob)
+    np.testing.assert_allclose(res.x, x, atol=1e-9)
+    assert res.solver == "quadprog" and "fallback after test:wrong" in res.status
+    assert solver.fallbacks == 1 and "not optimal" in str(solver.last_failure)
+    registered("test:wrong2", lambda name, **kw: _Fixed(name, [0.7, 0.3], **kw))
+    with pytest.raises(QPSolveError, match="fallback 'test:wrong2' failed too") as exc:
+        get_solver("test:wrong", fallback="test:wrong2").solve(prob)
+    assert exc.value.solver == "test:wrong2"
+
+
+def test_fallback_names_are_checked():
+    with pytest.raises(SolverNotFound, match="nosuch"):
+        get_solver("daqp", fallback="nosuch")
+    with pytest.raises(ParameterError, match="fallback must differ from the solver"):
+        get_solver("daqp", fallback="daqp")
