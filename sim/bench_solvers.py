@@ -44,7 +44,11 @@ COST_RTOL = 1e-6
 #: The reference calls a hold feasible when the limits need no relaxation beyond this (relative).
 FEASIBILITY_TOL = 1e-9
 #: Random ranges of the holds: payload (kg), CoM asymmetry (m), right arm's strength (x the built-in arm's).
-HOLD_RANGES: dict[str, tuple[float, float]] = {"payload": (1.0, 60.0), "asymmetry": (-0.1, 0.1), "right_effort": (0.3, 1.0)}
+HOLD_RANGES: dict[str, tuple[float, float]] = {
+    "payload": (1.0, 60.0),
+    "asymmetry": (-0.1, 0.1),
+    "right_effort": (0.3, 1.0),
+}
 
 
 def random_holds(n: int, seed: int = 0) -> list[SceneSpec]:
@@ -101,7 +105,7 @@ def metric_hessian(scene: Scene, metric: str) -> tuple[Array, Array | None]:
 
 
 def metric_cost(scene: Scene, metric: str, wrenches: Array, tau: Array) -> float:
-    """The metric's own measure of an answer: ``F^T W F`` on the stacked grasp wrenches, or ``sum (tau / tau_max)^2``."""
+    """The metric's own measure of an answer: ``F^T W F`` on the stacked grasp wrenches, or ``sum (tau/tau_max)^2``."""
     H, tau_scale = metric_hessian(scene, metric)
     if tau_scale is not None:
         return float(np.sum((tau * tau_scale) ** 2))
@@ -209,7 +213,7 @@ def _reason(exc: QPHybridError) -> str:
 def solver_agreement(
     holds: int = 100, seed: int = 0, solvers: tuple[str, ...] | None = None, metrics: tuple[str, ...] = STUDY_METRICS
 ) -> Agreement:
-    """Every solver and metric on ``holds`` random static holds (:func:`random_holds`), against :func:`static_optimum`."""
+    """Every solver and metric on ``holds`` random static holds (:func:`random_holds`), against the reference."""
     names = available_solvers() if solvers is None else tuple(solvers)
     result = Agreement(holds)
     t0 = time.perf_counter()
@@ -265,7 +269,7 @@ def agreement_report(result: Agreement, metrics: tuple[str, ...] = STUDY_METRICS
 
 
 def report(holds: int = 100, seed: int = 0, **kwargs: Any) -> tuple[list[str], int]:
-    """``(lines, wrong)``: :func:`agreement_report` of :func:`solver_agreement` (what ``qphybrid bench solvers`` prints)."""
+    """``(lines, wrong)``: :func:`agreement_report` of :func:`solver_agreement` (``qphybrid bench solvers``)."""
     result = solver_agreement(holds, seed, **kwargs)
     return agreement_report(result), result.total_wrong
 

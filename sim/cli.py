@@ -81,8 +81,8 @@ def _study_loads(args: argparse.Namespace) -> int:
 
     from formulations.errors import QPHybridError
     from qphybrid.studies import STANDARD_STUDIES, Study, grid_study, load_study, run
-    from qphybrid.studies.loads import failure_summary
     from qphybrid.studies.figures import first_limit_payloads, make_figures
+    from qphybrid.studies.loads import failure_summary
 
     parser: argparse.ArgumentParser = args.parser
     if args.samples is not None and not args.grid:

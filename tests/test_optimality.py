@@ -38,14 +38,15 @@ def test_the_exact_optimum_has_zero_residuals():
 
 
 def test_a_feasible_point_that_is_not_the_optimum_fails_stationarity():
-    prob, x, y, z_box = tiny_problem()
+    prob, *_ = tiny_problem()
     other = np.array([0.6, 0.4])  # on the equality and within every bound, but not optimal
     assert prob.violation(other) == 0.0
     y_ls = np.array([-1.5])  # no inequality dual (none is active at this point): stationarity cannot hold
     kkt, _ = kkt_residuals(prob, other, y_ls, np.zeros(1), np.zeros(2))
     # P x + q + A^T y = (0.9, -1.8) against the largest term |P x| = 1.4 (|q| = 1, |A^T y| = 1.5)
     assert kkt.stationarity == pytest.approx(1.8 / 1.5) and kkt.complementarity == 0.0
-    with pytest.raises(QPSolveError, match=r"not optimal: stationarity residual [0-9.e+-]+ \(relative\) > optimality_tol") as exc:
+    message = r"not optimal: stationarity residual [0-9.e+-]+ \(relative\) > optimality_tol"
+    with pytest.raises(QPSolveError, match=message) as exc:
         _Fixed("near", other, y_ls, np.zeros(1), np.zeros(2)).solve(prob)
     assert exc.value.status.startswith("not optimal: stationarity")
     np.testing.assert_array_equal(exc.value.x, other)
@@ -93,7 +94,7 @@ def test_every_backend_passes_the_check_on_random_qps(name):
 
 
 def test_optimality_tol_is_validated_and_used():
-    prob, x, y, z_box = tiny_problem()
+    prob, _, y, z_box = tiny_problem()
     with pytest.raises(ParameterError, match="optimality_tol must be a positive number, got -1"):
         get_solver("daqp", optimality_tol=-1)
     loose = _Fixed("loose", [0.6, 0.4], y, np.zeros(1), z_box, optimality_tol=1.0)

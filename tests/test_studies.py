@@ -338,7 +338,8 @@ def test_cli_counts_failed_rows_with_their_reasons(tmp_path, capsys):
     assert "(8 rows, " in out and "4 failed points" in out
     assert "4 of 8 rows failed:" in out
     for metric in ("pinv", "torque"):
-        assert f"2 of 2 '{metric}' rows with solver 'test:broken': QPSolveError: solver 'test:broken' failed on a load" in out
+        reason = "QPSolveError: solver 'test:broken' failed on a load distribution that has a solution"
+        assert f"2 of 2 '{metric}' rows with solver 'test:broken': {reason}" in out
     table = pd.read_parquet(tmp_path / "loads.parquet")
     assert set(table["solver"]) == {"test:broken", casadi}
     assert (table.loc[table["solver"] == casadi, "error"] == "").all()  # the CasADi rows are solved
