@@ -21,13 +21,16 @@ shows as a stationarity residual.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple, cast
 
 import numpy as np
 
 from qphybrid.problem import _MAX, INF, Array, Problem
 
-__all__ = ["KKT", "estimate_duals", "kkt_residuals"]
+_MIN = np.minimum.reduce
+
+__all__ = ["KKT", "estimate_duals", "kkt_residuals", "stacked_check"]
 
 
 class KKT(NamedTuple):
@@ -121,7 +124,7 @@ def estimate_duals(problem: Problem, x: Array, active_tol: float = 1e-7) -> tupl
 
 
 def kkt_residuals(
-    problem: Problem, x: Array, y: Array | None, z: Array | None, z_box: Array | None
+    problem: Problem, x: Array, y: Array | None, z: Array | None, z_box: Array | None, scale: float = 0.0
 ) -> tuple[KKT, bool]:
     """The relative KKT residuals of ``x`` with the duals ``(y, z, z_box)``; the flag says whether they were estimated.
 
@@ -134,7 +137,9 @@ def kkt_residuals(
     - dual feasibility: the largest wrong-sign dual over the largest dual;
     - complementarity: ``sum |d_i| gap_i`` (``gap_i`` the distance to the side ``d_i`` pushes
       against: the duality gap, what the point can lose in objective) over the size of the
-      objective's terms, ``max(|x^T P x|, |q^T x|, sum |d_i side_i|)``.
+      objective's terms, ``max(|x^T P x|, |q^T x|)`` (at a stationary point ``d^T C x``, the
+      duals' part, equals ``-(x^T P x + q^T x)``), or ``problem.objective_scale`` or ``scale``
+      if larger (for an optimum at ``x = 0`` with ``q = 0``, where both terms vanish).
     """
     C, lo, hi, _ = _rows(problem)
     has_box = problem.has_bounds
@@ -160,29 +165,66 @@ def kkt_residuals(
     if not d.size and d_box is None:
         return KKT(stat, 0.0, 0.0), bool(missing)
     r = C @ x
-    wrong, gap, side, d_max = _sides(d, r, lo, hi)
+    wrong, gap, d_max = _sides(d, r, lo, hi)
     if d_box is not None:
         lb, ub = _bounds(problem)
-        wrong_b, gap_b, side_b, db_max = _sides(d_box, x, lb, ub)
-        wrong, gap, side, d_max = max(wrong, wrong_b), gap + gap_b, side + side_b, max(d_max, db_max)
-    size = max(abs(float(x @ Px)), abs(float(problem.q @ x)), side)
+        wrong_b, gap_b, db_max = _sides(d_box, x, lb, ub)
+        wrong, gap, d_max = max(wrong, wrong_b), gap + gap_b, max(d_max, db_max)
+    size = max(abs(float(x @ Px)), abs(float(problem.q @ x)), problem.objective_scale or 0.0, scale)
     return (
         KKT(stat, wrong / d_max if d_max > 0.0 else 0.0, gap / size if size > 0.0 else gap),
         bool(missing),
     )
 
 
-def _sides(d: Array, r: Array, lo: Array, hi: Array) -> tuple[float, float, float, float]:
-    """``(largest wrong-sign dual, sum |d_i| gap_i, sum |d_i side_i|, max |d|)`` of rows ``lo <= r <= hi``."""
+def _sides(d: Array, r: Array, lo: Array, hi: Array) -> tuple[float, float, float]:
+    """``(largest wrong-sign dual, sum |d_i| gap_i, max |d|)`` of rows ``lo <= r <= hi`` with duals ``d``."""
     if not d.size:
-        return 0.0, 0.0, 0.0, 0.0
+        return 0.0, 0.0, 0.0
     up = np.maximum(d, 0.0)
     down = np.maximum(-d, 0.0)
     no_hi = hi >= INF
     no_lo = lo <= -INF
     wrong = max(_MAX(np.where(no_hi, up, 0.0)), _MAX(np.where(no_lo, down, 0.0)))
-    hi_f = np.where(no_hi, 0.0, hi)
-    lo_f = np.where(no_lo, 0.0, lo)
-    gap = float(up @ np.where(no_hi, 0.0, np.abs(hi_f - r)) + down @ np.where(no_lo, 0.0, np.abs(r - lo_f)))
-    side = float(up @ np.abs(hi_f) + down @ np.abs(lo_f))
-    return float(wrong), gap, side, float(_MAX(np.abs(d)))
+    gap_hi = np.where(no_hi, 0.0, np.abs(np.where(no_hi, 0.0, hi) - r))
+    gap_lo = np.where(no_lo, 0.0, np.abs(r - np.where(no_lo, 0.0, lo)))
+    return float(wrong), float(up @ gap_hi + down @ gap_lo), float(_MAX(np.abs(d)))
+
+
+def stacked_check(problem: Problem, x: Array, d: Array) -> tuple[float, KKT]:
+    """``(violation, kkt)`` of a :meth:`Problem.stacked` problem with all its duals ``d`` in its order, fast.
+
+    The same measures as :meth:`Problem.violation` and :func:`kkt_residuals` in about a dozen
+    vector operations (the controller's path), with two differences: stationarity is measured
+    in 2-norms (``|s| / max(|P x|, |q|)``), and a dual that pushes against an absent side counts
+    as a duality gap of ``|d_i| * 1e30`` (so it fails complementarity) rather than separately,
+    ``dual_feasibility`` being reported as 0.  A caller that needs the
+    breakdown of a failure asks :func:`kkt_residuals`.
+    """
+    C, U, L, nb = cast(tuple[Array, Array, Array, int], problem._stacked)
+    k = nb + problem.m_in
+    L[k:] = U[k:]
+    Cx = C @ x
+    r = np.concatenate((x, Cx)) if nb else Cx
+    gh = U - r
+    gl = r - L
+    worst = -float(_MIN(np.minimum(gh, gl))) if r.size else 0.0
+    viol = 0.0 if worst <= 0.0 else worst / (1.0 + float(_MAX(np.abs(r))))
+    Px = problem.P @ x
+    q = problem.q
+    s = Px + q
+    s += C.T @ d[nb:]
+    if nb:
+        s += d[:nb]
+    big = max(float(Px @ Px), float(q @ q))  # 2-norms here: as scale-free, and cheaper
+    worst_s = float(s @ s)
+    stat = math.sqrt(worst_s / big) if big > 0.0 else math.sqrt(worst_s)
+    if not r.size:
+        return viol, KKT(stat, 0.0, 0.0)
+    up = np.maximum(d, 0.0)
+    down = up - d
+    np.minimum(np.abs(gh, out=gh), INF, out=gh)
+    np.minimum(np.abs(gl, out=gl), INF, out=gl)
+    gap = float(up @ gh + down @ gl)
+    size = max(abs(float(x @ Px)), abs(float(q @ x)), problem.objective_scale or 0.0)
+    return viol, KKT(stat, 0.0, gap / size if size > 0.0 else gap)

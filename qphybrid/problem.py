@@ -56,6 +56,11 @@ class Problem:
     The arrays are stored as given (no copy when they already are float64
     arrays), so a caller may refill them in place between solves of the same
     shape, which is what :class:`qphybrid.qp.HybridQP` does.
+
+    ``objective_scale`` (optional) is how much objective a change that matters
+    costs: the KKT check measures the duality gap against the larger of it and the
+    objective's own terms (:func:`qphybrid.optimality.kkt_residuals`), which
+    matters when the optimum sits at ``x = 0`` with ``q = 0`` (then both terms vanish).
     """
 
     P: Array
@@ -68,8 +73,13 @@ class Problem:
     ub: Array | None = None
     h_lower: Array | None = None
     _stacked: tuple[Array, Array, Array, int] | None = field(default=None, repr=False, compare=False)
+    objective_scale: float | None = None
 
     def __post_init__(self) -> None:
+        if self.objective_scale is not None:
+            sc = self.objective_scale
+            if isinstance(sc, bool) or not isinstance(sc, int | float) or not (np.isfinite(sc) and sc > 0):
+                raise ParameterError(f"Problem.objective_scale must be a positive number or None, got {sc!r}")
         P = _array(self.P, "P", 2)
         q = _array(self.q, "q", 1)
         if P is None or q is None:
@@ -204,6 +214,7 @@ class Problem:
             c(self.lb),
             c(self.ub),
             c(self.h_lower),
+            objective_scale=self.objective_scale,
         )
 
     def violation(self, x: Array) -> float:
@@ -299,6 +310,8 @@ class _Raw(NamedTuple):
     status: str
     iterations: int | None
     obj: float | None = None
+    #: every dual in the order of a :meth:`Problem.stacked` problem's rows ``[bounds; G; A]``, if the backend has them so
+    duals: Array | None = None
 
 
 def _as_warm(warm_start: WarmStart | QPResult | ArrayLike | None, n: int) -> WarmStart | None:

@@ -15,7 +15,8 @@ formulation
 assembly and solve
     :mod:`qphybrid.elimination` maps the rows onto the solver's variables (``"reduced"``,
     ``"torques"`` or ``"none"``); :mod:`qphybrid.assembler` keeps one preallocated problem
-    per command structure; the solver object is persistent (:mod:`qphybrid.solvers`).
+    per command structure; :mod:`qphybrid.scaling` scales its columns for the solver; the
+    solver object is persistent (:mod:`qphybrid.solvers`).
 decoding
     ``qdd``, ``tau``, ``lam``, the slacks and the binding limits back from the solver's ``z``.
 
@@ -55,6 +56,7 @@ from qphybrid.command import (
 from qphybrid.context import StepContext
 from qphybrid.elimination import ELIMINATIONS, Elimination
 from qphybrid.load_sharing import LoadSharing, grasp_layout, torque_scale, wrench_weight
+from qphybrid.scaling import ColumnScaling
 from qphybrid.solvers import Problem, QPSolver, get_solver
 from qphybrid.tasks import (
     AccelerationTask,
@@ -238,6 +240,7 @@ class HybridQP:
         self.nz = self.elim.nz + n_soft
         self._step_rows: list[tuple[TaskRows, AccelerationTask]] = []
         self._layouts: dict[tuple[Any, ...], Layout] = {}
+        self._scalings: dict[tuple[Any, ...], ColumnScaling] = {}
         self._last: Layout | None = None
         self._wrench_rows = [(arm, b.rows) for arm, b in zip(self.grasp_arms, self.grasp_blocks, strict=True)]
         s_rows = self.surface_rows
@@ -369,7 +372,10 @@ class HybridQP:
         self._last = lay
         lay.begin()
         lay.fill(ctx, command)
-        res = self.solver.solve(lay.problem)
+        scaling = self._scalings.get(key)
+        if scaling is None:  # the variables' column scaling (qphybrid.scaling), fixed at a layout's first step
+            scaling = self._scalings[key] = ColumnScaling(lay.problem)
+        res = scaling.undo(self.solver.solve(scaling.apply(lay.problem)))
         x = res.x  # a fresh array per solve: the views below are safe to keep
         qdd, tau, lam = self.elim.decode(x)
         active = (tau >= self._hi_active).astype(np.int8)

@@ -66,6 +66,9 @@ RANK_TOL = 1e-10
 CONSISTENCY_TOL = 1e-9
 #: Curvature below this times its round-off scale (a column) or the largest (an eigenvalue) counts as none.
 FLAT_TOL = 1e-12
+#: The objective scale of the reduced problem (``Problem.objective_scale``): the cost of a step of 1/10
+#: of the rows' reach (``P_u = I``), against which the KKT check measures the duality gap.
+GAP_SCALE = 1e-2
 #: A reduced row counts as active (for :func:`kkt_condition`) when its dual exceeds this, relative.
 ACTIVE_DUAL_TOL = 1e-9
 
@@ -302,6 +305,10 @@ class ReducedSolver(QPSolver):
             problem = relax(problem, self.relaxation)
         return super().solve(problem, warm_start)
 
+    def _objective_scale(self) -> float:
+        """:data:`GAP_SCALE` in the original objective's units (``s^2`` of the last reduction times it)."""
+        return 0.0 if self.reduction is None else GAP_SCALE * self.reduction.objective_scale
+
     def _solve(self, problem: Problem, warm: WarmStart | None) -> _Raw:
         red = reduce(problem)
         self.reduction = red
@@ -310,7 +317,8 @@ class ReducedSolver(QPSolver):
         G_u, lo_u, hi_u = red.rows()
         keep = red.r > 0.0
         rows = dict(G=G_u[keep], h=hi_u[keep], h_lower=lo_u[keep]) if keep.any() else {}
-        inner_problem = Problem(red.P_u, red.q_u, **rows)  # type: ignore[arg-type]
+        # P_u = I and the rows' sides are of order one: a step of a hundredth of them is a change that matters
+        inner_problem = Problem(red.P_u, red.q_u, **rows, objective_scale=GAP_SCALE)  # type: ignore[arg-type]
         try:
             res = self.inner.solve(inner_problem)
         except QPSolveError as exc:  # the same failure, on the problem the caller gave

@@ -69,8 +69,8 @@ def test_a_dual_on_an_inactive_row_fails_complementarity():
     prob = Problem(np.eye(1), np.zeros(1), G=np.eye(1), h=np.array([1.0]), h_lower=np.array([-1.0]))
     kkt, _ = kkt_residuals(prob, np.array([0.5]), None, np.array([-0.5]), None)
     assert kkt.stationarity < 1e-15 and kkt.dual_feasibility == 0.0
-    # duality gap |z| * 1.5 against the objective's size max(x P x = 0.25, |z| * |lower| = 0.5)
-    assert kkt.complementarity == pytest.approx(0.5 * 1.5 / 0.5)
+    # duality gap |z| * 1.5 against the objective's size x P x = 0.25
+    assert kkt.complementarity == pytest.approx(0.5 * 1.5 / 0.25)
     with pytest.raises(QPSolveError, match="not optimal: complementarity residual"):
         _Fixed("compl", [0.5], None, np.array([-0.5])).solve(prob)
 
@@ -121,3 +121,34 @@ def test_fallback_names_are_checked():
         get_solver("daqp", fallback="nosuch")
     with pytest.raises(ParameterError, match="fallback must differ from the solver"):
         get_solver("daqp", fallback="daqp")
+
+
+def _stacked(prob: Problem) -> Problem:
+    st = Problem.stacked(prob.n, prob.m_eq, prob.m_in)
+    for name in ("P", "q", "A", "b", "G", "h", "h_lower"):
+        if getattr(prob, name) is not None:  # a stacked problem's h_lower starts at -inf
+            getattr(st, name)[:] = getattr(prob, name)
+    return st
+
+
+def test_the_fast_check_of_stacked_problems_measures_the_same():
+    from qphybrid.optimality import stacked_check
+
+    prob = _stacked(random_problem(3))
+    res = get_solver("daqp").solve(prob)
+    d = np.concatenate([res.z, res.y])
+    viol, fast = stacked_check(prob, res.x, d)
+    full, _ = kkt_residuals(prob, res.x, res.y, res.z, None)
+    assert viol == prob.violation(res.x)
+    assert max(fast) < 1e-12 and max(full) < 1e-12
+    # a moved point: both see the same stationarity and complementarity
+    x = res.x + 1e-3
+    viol, fast = stacked_check(prob, x, d)
+    full, _ = kkt_residuals(prob, x, res.y, res.z, None)
+    assert viol == pytest.approx(prob.violation(x), rel=1e-12)
+    assert 0.1 * full.stationarity < fast.stationarity < 10 * full.stationarity  # 2-norms against inf-norms
+    assert fast.complementarity == pytest.approx(full.complementarity, rel=1e-9)
+    # a dual pushing against an absent side: the fast check flags it as a huge gap
+    lone = _stacked(Problem(np.eye(1), np.array([-1.0]), G=np.eye(1), h=np.array([2.0]), A=np.zeros((1, 1)), b=np.zeros(1)))
+    _, fast = stacked_check(lone, np.array([1.5]), np.array([-0.5, 0.0]))
+    assert fast.complementarity > 1e20

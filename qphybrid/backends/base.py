@@ -16,14 +16,14 @@ import sys
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Iterator
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from formulations.errors import ParameterError
 from qphybrid.errors import QPSolveError
-from qphybrid.optimality import kkt_residuals
+from qphybrid.optimality import kkt_residuals, stacked_check
 from qphybrid.problem import INF, Array, Problem, QPResult, WarmStart, _as_warm, _Raw
 
 # --------------------------------------------------------------------------- the solver base class
@@ -113,7 +113,12 @@ class QPSolver(ABC):
                 status=raw.status,
                 x=x.copy(),
             )
-        viol = problem.violation(x)
+        fast = problem._stacked is not None and raw.duals is not None
+        if fast:  # the controller's path: violation and KKT residuals in one pass
+            viol, kkt = stacked_check(problem, x, cast(Array, raw.duals))
+            estimated = False
+        else:
+            viol = problem.violation(x)
         if not viol <= self.feasibility_tol:
             self._reset()
             raise QPSolveError(
@@ -125,9 +130,12 @@ class QPSolver(ABC):
                 x=x.copy(),
                 violation=viol,
             )
-        kkt, estimated = kkt_residuals(problem, x, raw.y, raw.z, raw.z_box)
+        if not fast:
+            kkt, estimated = kkt_residuals(problem, x, raw.y, raw.z, raw.z_box, self._objective_scale())
         if not max(kkt) <= self.optimality_tol:
             self._reset()
+            if fast:  # the breakdown, for the message
+                kkt, estimated = kkt_residuals(problem, x, raw.y, raw.z, raw.z_box)
             cond, value = kkt.worst()
             raise QPSolveError(
                 f"solver {self.name!r} reported {raw.status} but its point is not optimal: {cond} residual "
@@ -160,6 +168,10 @@ class QPSolver(ABC):
     @abstractmethod
     def _solve(self, problem: Problem, warm: WarmStart | None) -> _Raw:
         """Run the backend; exceptions are turned into :class:`QPSolveError` by :meth:`solve`."""
+
+    def _objective_scale(self) -> float:
+        """An objective scale for the last answer's KKT check (beyond ``problem.objective_scale``); 0: none."""
+        return 0.0
 
     def _reset(self) -> None:  # noqa: B027  (optional hook)
         """Forget the workspace (called after any failure); the next solve sets up from scratch."""

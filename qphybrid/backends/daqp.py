@@ -129,4 +129,5 @@ class DaqpSolver(QPSolver):
             "optimal" if exitflag == 1 else f"exitflag {exitflag} ({_DAQP_STATUS.get(int(exitflag), 'unknown')})",
             int(info["iterations"]),
             float(fval),
+            lam if st is not None else None,
         )
