@@ -310,7 +310,7 @@ class _Raw(NamedTuple):
     status: str
     iterations: int | None
     obj: float | None = None
-    #: every dual in the order of a :meth:`Problem.stacked` problem's rows ``[bounds; G; A]``, if the backend has them so
+    #: every dual in the order of a :meth:`Problem.stacked` problem's rows ``[bounds; G; A]`` (if the backend has it)
     duals: Array | None = None
 
 

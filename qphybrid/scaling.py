@@ -18,6 +18,8 @@ products; the solver's result is mapped back before anything reads it.
 
 from __future__ import annotations
 
+from typing import cast
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -66,12 +68,13 @@ class ColumnScaling:
             self._dd = np.outer(self.d, self.d)
             nb = self._inv.size
             self._inv = 1.0 / self.d if nb else self._inv
+        d, dd = self.d, cast(Array, self._dd)
         out = self.scaled
-        np.multiply(problem.P, self._dd, out=out.P)
-        np.multiply(problem.q, self.d, out=out.q)
+        np.multiply(problem.P, dd, out=out.P)
+        np.multiply(problem.q, d, out=out.q)
         C, U, L, nb = problem._stacked  # type: ignore[misc]
         Cs, Us, Ls, _ = out._stacked  # type: ignore[misc]
-        np.multiply(C, self.d, out=Cs)
+        np.multiply(C, d, out=Cs)
         np.copyto(Us, U)
         np.copyto(Ls, L)
         if nb:

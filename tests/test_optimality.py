@@ -149,6 +149,7 @@ def test_the_fast_check_of_stacked_problems_measures_the_same():
     assert 0.1 * full.stationarity < fast.stationarity < 10 * full.stationarity  # 2-norms against inf-norms
     assert fast.complementarity == pytest.approx(full.complementarity, rel=1e-9)
     # a dual pushing against an absent side: the fast check flags it as a huge gap
-    lone = _stacked(Problem(np.eye(1), np.array([-1.0]), G=np.eye(1), h=np.array([2.0]), A=np.zeros((1, 1)), b=np.zeros(1)))
+    one = Problem(np.eye(1), np.array([-1.0]), G=np.eye(1), h=np.array([2.0]), A=np.zeros((1, 1)), b=np.zeros(1))
+    lone = _stacked(one)
     _, fast = stacked_check(lone, np.array([1.5]), np.array([-0.5, 0.0]))
     assert fast.complementarity > 1e20
