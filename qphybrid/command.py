@@ -195,9 +195,12 @@ class Solution:
         lam: constraint forces (grasp wrenches, then surface normal forces).
         grasp_wrenches: ``{arm: wrench the arm applies to the object about its grasp point, world frame}``.
         surface_forces: normal force of each rigid surface contact.
-        slacks: ``{"unilateral"|"friction"|"internal_force"|"torque_limits": slack values}`` (>= 0).
-        limit_active: per actuated joint, ``+1`` at its upper limit, ``-1`` at its lower, else 0.
+        slacks: ``{"unilateral"|"friction"|"internal_force"|"torque_limits"|"joint_limits": slack values}`` (>= 0).
+        limit_active: per actuated joint, ``+1`` at its upper torque limit, ``-1`` at its lower, else 0.
         joint_names: the actuated joints' names (for :attr:`active_limits`).
+        joint_limit_active: per joint with a position or velocity limit (``joint_limit_names``),
+            ``+1`` where ``qdd`` is at its upper joint-limit bound, ``-1`` at its lower, else 0
+            (:class:`~qphybrid.terms.JointLimitBounds`).
         grasp_offsets: ``r_i = p_i - p_c`` (world), one row per grasp (planar: ``(x, y)``).
         grasp_kinds: ``"weld"``/``"point"`` per grasp.
         solve_time: the backend's time (seconds); ``step_time``: the whole ``solve`` call.
@@ -213,6 +216,8 @@ class Solution:
     slacks: dict[str, Array]
     limit_active: NDArray[np.int8]
     joint_names: tuple[str, ...]
+    joint_limit_active: NDArray[np.int8]
+    joint_limit_names: tuple[str, ...]
     grasp_offsets: Array
     grasp_kinds: tuple[str, ...]
     solve_time: float
@@ -227,6 +232,11 @@ class Solution:
     def active_limits(self) -> tuple[str, ...]:
         """Names of the joints whose torque is at a limit."""
         return tuple(n for n, a in zip(self.joint_names, self.limit_active, strict=True) if a)
+
+    @property
+    def active_joint_limits(self) -> tuple[str, ...]:
+        """Names of the joints whose acceleration is at a joint-limit bound (position or velocity)."""
+        return tuple(n for n, a in zip(self.joint_limit_names, self.joint_limit_active, strict=True) if a)
 
     @property
     def max_slack(self) -> float:

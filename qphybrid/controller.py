@@ -54,6 +54,7 @@ from numpy.typing import ArrayLike, NDArray
 from formulations._checks import as_vector
 from formulations.assembly import Assembly
 from formulations.errors import NonFiniteError, ParameterError, ShapeError, UnknownNameError
+from formulations.limits import JointLimits
 from qphybrid._checks import trusted
 from qphybrid.errors import QPSolveError
 from qphybrid.inputs import Fallback, Forces, Measurement, Posture
@@ -63,7 +64,7 @@ from qphybrid.qp import Command, HybridQP, SoftConstraints, Solution, Weights
 from qphybrid.record import History, StepRecord
 from qphybrid.solvers import QPSolver
 from qphybrid.tasks import AccelerationTask, JointAccelerationTask
-from qphybrid.terms import Term
+from qphybrid.terms import JointLimitBounds, Term
 
 __all__ = [
     "REALIZATIONS",
@@ -81,6 +82,8 @@ Vector = NDArray[np.float64]
 
 #: The realizations :class:`HybridController` offers (``"auto"``: the law's preferred one).
 REALIZATIONS: tuple[str, ...] = ("auto", "torque", "acceleration")
+#: A joint-limit slack above this [rad/s^2] in a hard-realization step sends the step to the soft realization.
+JOINT_LIMIT_SLACK_TOL = 1e-9
 #: Weight of the load-sharing term when a torque-level law fixes the grasp wrenches itself.
 TORQUE_TARGET_LOAD_SHARING_WEIGHT = 1e-12
 
@@ -110,8 +113,8 @@ class HybridController:
             with the defaults of :class:`~qphybrid.inputs.Posture`, when the arms are redundant),
             ``False`` (off), or a :class:`~qphybrid.inputs.Posture`.
         fallback: the soft weights used when the hard realization is infeasible.
-        weights, soft_constraints, baumgarte, elimination, solver_options, limits: passed to
-            :class:`~qphybrid.qp.HybridQP`.
+        weights, soft_constraints, baumgarte, elimination, solver_options, limits, joint_limits: passed
+            to :class:`~qphybrid.qp.HybridQP` (``joint_limits``: on by default, the assembly's own).
         record: keep a :class:`~qphybrid.record.StepRecord` per step in :attr:`history`.
 
     Raises:
@@ -137,6 +140,7 @@ class HybridController:
         solver_options: dict[str, Any] | None = None,
         record: bool = True,
         limits: Sequence[Term] = (),
+        joint_limits: bool | JointLimits | JointLimitBounds = True,
     ) -> None:
         if not isinstance(nominal_assembly, Assembly):
             raise ParameterError(
@@ -178,6 +182,7 @@ class HybridController:
             elimination=elimination,
             solver_options=solver_options,
             limits=limits,
+            joint_limits=joint_limits,
         )
         # the acceleration realization measures internal forces in the metric's sense (docs/qp.md)
         self.qp.context.internal_metric = self.qp.W_int if mode == "acceleration" else None
@@ -271,6 +276,13 @@ class HybridController:
                 raise
             sol = qp.solve_step(soft)
             cmd, mode = soft, "soft"
+        else:  # hard tasks that push a joint through its limit: the tasks yield (qphybrid.terms.joint_limits)
+            jl_slack = sol.slacks.get("joint_limits")
+            if mode == "hard" and jl_slack is not None and jl_slack.max(initial=0.0) > JOINT_LIMIT_SLACK_TOL:
+                soft = d.soft_command(self._soft, extra)
+                if soft is not None:
+                    sol = qp.solve_step(soft)
+                    cmd, mode = soft, "soft"
         #: the command of the last step, as the QP solved it (for inspection and benchmarks)
         self.last_command = cmd
         rec = self._record(tt, mode, d, sol)
@@ -309,6 +321,8 @@ class HybridController:
             surface_forces=sol.surface_forces,
             limit_active=sol.limit_active,
             active_limits=sol.active_limits,
+            joint_limit_active=sol.joint_limit_active,
+            active_joint_limits=sol.active_joint_limits,
             slacks=sol.slacks,
             max_slack=sol.max_slack,
             solve_time=sol.solve_time,

@@ -42,6 +42,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from formulations.assembly import Assembly
 from formulations.errors import ParameterError, ShapeError
+from formulations.limits import JointLimits
 from qphybrid._checks import _limits_vector, _states, trusted
 from qphybrid.assembler import Layout
 from qphybrid.command import (
@@ -69,6 +70,7 @@ from qphybrid.terms import (
     ConstraintConsistency,
     InternalForce,
     InternalForceLimit,
+    JointLimitBounds,
     MotionTask,
     Regularization,
     SurfaceForce,
@@ -103,6 +105,9 @@ __all__ = [
 ]
 
 
+_NO_JOINT_LIMITS = np.zeros(0, dtype=np.int8)
+
+
 class HybridQP:
     """The per-step QP for one assembly (see the module docstring and ``docs/qp.md``).
 
@@ -126,6 +131,10 @@ class HybridQP:
         active_tol: a torque within ``active_tol * (1 + |limit|)`` of a limit counts as active.
         solver_options: passed to :func:`~qphybrid.solvers.get_solver` when ``solver`` is a name.
         limits: extra :class:`~qphybrid.terms.Term` objects (e.g. new limits), added to every step.
+        joint_limits: the joints' position and velocity limits as soft acceleration bounds
+            (:class:`~qphybrid.terms.JointLimitBounds`): ``True`` (default: the assembly's own,
+            :meth:`~formulations.assembly.Assembly.joint_limits`), ``False``, a
+            :class:`~formulations.limits.JointLimits` table, or a ``JointLimitBounds``.
 
     Raises:
         ParameterError, ShapeError, UnknownNameError: bad options (checked here, once).
@@ -146,6 +155,7 @@ class HybridQP:
         active_tol: float = 1e-6,
         solver_options: dict[str, Any] | None = None,
         limits: Sequence[Term] = (),
+        joint_limits: bool | JointLimits | JointLimitBounds = True,
     ) -> None:
         if not isinstance(assembly, Assembly):
             raise ParameterError(f"HybridQP needs a formulations.Assembly, got {type(assembly).__name__}")
@@ -228,6 +238,10 @@ class HybridQP:
         # the terms every step has: the closure constraints, the limits
         self._constraints = ConstraintConsistency(kp, kd)
         self._limits: list[Term] = self._fixed_limits()
+        #: the joint-limit rows (None: off, or no joint has a limit)
+        self.joint_limits = self._joint_limit_term(joint_limits)
+        if self.joint_limits is not None:
+            self._limits.append(self.joint_limits)
         for term in limits:
             if not isinstance(term, Term):
                 raise ParameterError(f"limits must be qphybrid.terms.Term objects, got {type(term).__name__}")
@@ -292,6 +306,21 @@ class HybridQP:
                 out.append(limit)
         out.append(TorqueBox(self.tau_lo, self.tau_hi, soft=soft.torque_limits))
         return out
+
+    def _joint_limit_term(self, spec: Any) -> JointLimitBounds | None:
+        if spec is True:
+            term = JointLimitBounds(self.assembly.joint_limits())
+        elif spec is False or spec is None:
+            return None
+        elif isinstance(spec, JointLimits):
+            term = JointLimitBounds(spec)
+        elif isinstance(spec, JointLimitBounds):
+            term = spec
+        else:
+            raise ParameterError(
+                f"joint_limits must be True, False, a JointLimits or a JointLimitBounds, got {type(spec).__name__}"
+            )
+        return term if term.size else None
 
     # ------------------------------------------------------------------ the layout of a command
     def _layout(self, key: tuple[Any, ...], command: Command) -> Layout:
@@ -374,6 +403,7 @@ class HybridQP:
         qdd, tau, lam = self.elim.decode(x)
         active = (tau >= self._hi_active).astype(np.int8)
         active[tau <= self._lo_active] = -1
+        jl = self.joint_limits
         nz0 = lay.nz0
         return trusted(
             Solution,
@@ -385,6 +415,8 @@ class HybridQP:
             slacks={name: x[nz0 + sl.start : nz0 + sl.stop] for name, sl in lay.soft_groups},
             limit_active=active,
             joint_names=self.joint_names,
+            joint_limit_active=_NO_JOINT_LIMITS if jl is None else jl.active(qdd, self.active_tol),
+            joint_limit_names=() if jl is None else jl.names,
             grasp_offsets=ctx.grasp_offsets,
             grasp_kinds=self.grasp_kinds,
             solve_time=res.solve_time,

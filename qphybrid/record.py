@@ -32,7 +32,10 @@ class StepRecord(NamedTuple):
         force_error: the force error as the law defines it (Parts II/III), if any.
         qdd, lam, grasp_wrenches, surface_forces: the QP's solution (nominal model).
         limit_active: per actuated joint, +1 / -1 at the upper / lower torque limit, else 0.
-        active_limits: the names of the joints at a limit.
+        active_limits: the names of the joints at a torque limit.
+        joint_limit_active: per joint with a position or velocity limit, +1 / -1 where the QP's
+            acceleration is at its upper / lower joint-limit bound (:class:`~qphybrid.qp.Solution`).
+        active_joint_limits: the names of those joints.
         slacks: the soft inequalities' slacks (:class:`~qphybrid.qp.Solution`); ``max_slack`` the largest.
         solve_time, step_time: the backend's time and the whole QP call [s].
         status: the backend's status.
@@ -57,6 +60,8 @@ class StepRecord(NamedTuple):
     surface_forces: Vector
     limit_active: NDArray[np.int8]
     active_limits: tuple[str, ...]
+    joint_limit_active: NDArray[np.int8]
+    active_joint_limits: tuple[str, ...]
     slacks: dict[str, Vector]
     max_slack: float
     solve_time: float
@@ -126,7 +131,7 @@ class History(Sequence[StepRecord]):
         recs = self._records
         if not recs:
             return out
-        skip = {"grasp_wrenches", "slacks", "signals", "active_limits"}
+        skip = {"grasp_wrenches", "slacks", "signals", "active_limits", "active_joint_limits"}
         for name in StepRecord._fields:
             if name in skip:
                 continue

@@ -96,6 +96,7 @@ def box_on_table():
     upright at (0.4, 0, 0.35), the arms projected from a posture found by a small search.  (The
     projection of ``sim.scenes.two_arms_box_on_table(6)`` lands near a singularity of the left arm,
     smallest singular value of J_c 0.0085, where eq 41's J_c^-1 makes the loop diverge within 0.1 s.)
+    The projection turns two joints a full turn past their limits; they are wrapped back by 2 pi.
     """
     table = Plane([0.0, 0.0, 1.0], 0.25, name="table")
     asm = two_arms_box(6, surfaces=[Contact(table, "object", np.array([0.0, 0.0, -0.1]))])
@@ -103,6 +104,9 @@ def box_on_table():
     weights[asm.object_v] = 1e4  # keep the box where it is, move the arms
     guess = {"left": [1.33, -0.75, -1.6, -0.27, -2.4, -1.83], "right": [1.83, -0.71, -1.69, -2.73, 2.21, -1.23]}
     q = asm.project(asm.configuration(guess, object_pose=np.array([0.4, 0.0, 0.35])), weights=weights)
+    arms = asm.actuated_v  # revolute, one coordinate each, first in q
+    q[arms] -= 2.0 * np.pi * np.round(q[arms] / (2.0 * np.pi))
+    asm.joint_limits().check(q)
     return asm, q
 
 

@@ -490,10 +490,12 @@ def test_free_arm_torque_target_is_exact_and_matches_forward_dynamics():
     q = rng.uniform(-1, 1, 7)
     v = rng.uniform(-1, 1, 7)
     tau_star = rng.uniform(-20, 20, 7)
-    sol = HybridQP(asm).solve(q, v, Command(tau=tau_star))
+    # joint limits off: these torques give the light wrist -3.6e4 rad/s^2, past its 3.14 rad/s in 62 us
+    sol = HybridQP(asm, joint_limits=False).solve(q, v, Command(tau=tau_star))
     np.testing.assert_allclose(sol.tau, tau_star, atol=1e-9)
     qdd_ref = pin.aba(asm.model, asm.create_data(), q, v, tau_star)
     np.testing.assert_allclose(sol.qdd, qdd_ref, atol=1e-8 * (1 + np.abs(qdd_ref).max()))
+    assert qdd_ref[6] < -3e4 and "arm/joint7" in HybridQP(asm).solve(q, v, Command(tau=tau_star)).active_joint_limits
 
 
 def test_arm_on_a_wall_torque_target_matches_constrained_dynamics():

@@ -2,6 +2,7 @@
 
 from qphybrid.terms.base import Shape, Term
 from qphybrid.terms.forces import InternalForce, SurfaceForce, WrenchMetric
+from qphybrid.terms.joint_limits import JointLimitBounds
 from qphybrid.terms.limits import FrictionPyramid, InternalForceLimit, TorqueBox, Unilateral
 from qphybrid.terms.motion import ConstraintConsistency, MotionTask
 from qphybrid.terms.regularization import Regularization
@@ -12,6 +13,7 @@ __all__ = [
     "FrictionPyramid",
     "InternalForce",
     "InternalForceLimit",
+    "JointLimitBounds",
     "MotionTask",
     "Regularization",
     "Shape",

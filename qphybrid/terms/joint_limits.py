@@ -1,0 +1,202 @@
+r"""Joint position and velocity limits as acceleration bounds over a horizon: :class:`JointLimitBounds`.
+
+The QP decides accelerations, so a limit on ``q`` or ``qd`` becomes a bound on ``qdd`` computed
+each step from the measured ``(q, v)`` (the idea of TSID's ``TaskJointPosVelAccBounds``; the form
+here is our own).  One row per limited joint ``k``, ``lo_k <= qdd_k <= hi_k``, on the ``qdd`` block.
+
+Two horizons: ``h`` (position, default 0.1 s) and ``h_v`` (velocity, default 0.01 s, ``h_v <= h``).
+
+Velocity: ``|v + h_v qdd| <= v_max``.  Where it binds, ``v' = (v_max - v) / h_v``: the speed
+tends to ``v_max`` without crossing it (sampled with a zero-order hold of period ``dt``: for
+``dt <= h_v``).
+
+Position: near a limit the speed towards it is capped by the distance, ``v <= e / h`` with ``e =
+q_max - q``, and that cap is tracked like the velocity limit, with time constant ``h_v`` and its
+own rate of change ``d/dt (e / h) = -v / h``:
+
+    qdd <= -v / h + (e / h - v) / h_v = (q_max - q - (h + h_v) v) / (h h_v),
+
+and ``qdd >= (q_min - q - (h + h_v) v) / (h h_v)`` for the lower limit.  Derivation of what it
+guarantees: with ``s = e / h - v``, the row gives ``s' = -v / h - qdd >= -s / h_v``, so ``s >= 0``
+holds for ever once it holds (whatever the command); and then ``e' = -v >= -e / h`` gives ``e(t)
+>= e_0 exp(-t / h) > 0``: the joint never reaches its limit.  Where the row binds, ``e'' + (1/h
++ 1/h_v) e' + e / (h h_v) = 0``, two real poles ``-1/h`` and ``-1/h_v``: ``e(t) = A exp(-t/h) + B
+exp(-t/h_v)``, an approach without overshoot.  On the cap (``s = 0``) the row asks the
+deceleration ``v / h <= v_max / h``: take ``h >= v_max / a_brake`` for a joint that brakes at
+``a_brake``.  Far from the limit the row is loose: at rest ``e / (h h_v)``, 1000 rad/s^2 per radian
+of distance with the defaults.  Sampled with a zero-order hold of period ``dt <= h_v / 2`` the
+same argument gives ``s_{n+1} >= s_n / 4 >= 0`` and ``e_{n+1} >= (1 - dt/h + (dt/h)^2 / 2) e_n >
+0``.  With ``h_v = h`` the row is ``(e - 2 h v) / h^2``, a critically damped approach;
+TSID's ``2 (e - h v) / h^2`` has damping ``1/sqrt(2)`` and overshoots when it binds in continuous
+time (TSID takes ``h`` as one control period and adds a viability bound).
+
+The two are combined as ``hi = min(position, velocity)``, ``lo = max(...)``.  For ``h_v <= h``
+they are consistent, ``lo <= hi``, at every state within both limits.  Beyond a limit they may
+not be (past ``q_max`` and faster than ``v_max``): there the position rows win and the joint's
+velocity rows are dropped for that step.
+
+Hard or soft: every row is **soft**, one slack per joint shared by its two sides, with the cost
+``w_l s + w_q s^2 / 2`` of the QP's soft limits (``docs/qp.md``).  A hard row could make the QP
+infeasible: the deceleration it asks may exceed what the torque box allows (a joint fast
+towards its limit, a heavy joint under gravity), the closure constraints couple the joints of
+a closed chain, and a state already beyond a limit asks for a return the torques may not give.
+The penalty is exact, so a row holds whenever its multiplier stays below ``w_l``: against soft
+tasks, torque targets and the posture it holds.  Against *hard* tasks it would give way, so
+:class:`~qphybrid.HybridController` treats a hard-realization step that uses a joint-limit slack
+as infeasible and solves its soft realization instead: the tasks yield to the limits.
+
+Continuous joints and infinite limits give no position row; a joint with neither a position nor
+a velocity limit has no row.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from formulations._checks import finite
+from formulations.errors import ParameterError, ShapeError
+from formulations.limits import JointLimits
+from qphybrid.terms.base import Shape, Term
+
+if TYPE_CHECKING:
+    from qphybrid.assembler import Writer
+    from qphybrid.command import Command
+    from qphybrid.context import StepContext
+    from qphybrid.qp import HybridQP
+
+Array = NDArray[np.float64]
+
+__all__ = ["DEFAULT_HORIZON", "DEFAULT_VELOCITY_HORIZON", "JointLimitBounds", "joint_limit_bounds"]
+
+#: The default position horizon ``h`` [s]: near a limit the speed towards it is at most distance / ``h``.
+DEFAULT_HORIZON = 0.1
+#: The default velocity horizon ``h_v`` [s]: at least the control period, at most ``h``.
+DEFAULT_VELOCITY_HORIZON = 0.01
+
+
+def joint_limit_bounds(
+    q: Array,
+    v: Array,
+    lower: Array,
+    upper: Array,
+    velocity: Array,
+    horizon: Array | float,
+    velocity_horizon: Array | float,
+) -> tuple[Array, Array]:
+    """``(lo, hi)`` with ``lo <= qdd <= hi`` for joints at positions ``q`` (NaN: no position) and velocities ``v``.
+
+    The rows of the module docstring: ``(q_lim - q - (h + h_v) v) / (h h_v)`` for the position limits,
+    ``(+-v_max - v) / h_v`` for the velocity limit, the tighter of each side, and the position
+    rows alone where the two disagree.
+    """
+    hh = np.multiply(horizon, velocity_horizon)
+    lead = q + np.add(horizon, velocity_horizon) * v
+    with np.errstate(invalid="ignore"):
+        p_hi = np.where(np.isnan(q), np.inf, (upper - lead) / hh)
+        p_lo = np.where(np.isnan(q), -np.inf, (lower - lead) / hh)
+    v_hi = (velocity - v) / velocity_horizon
+    v_lo = (-velocity - v) / velocity_horizon
+    hi = np.minimum(p_hi, v_hi)
+    lo = np.maximum(p_lo, v_lo)
+    clash = lo > hi
+    if clash.any():
+        hi[clash], lo[clash] = p_hi[clash], p_lo[clash]
+    return lo, hi
+
+
+def _horizon(value: ArrayLike, n: int, name: str) -> Array:
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        arr = np.full(n, finite(float(arr), name))
+    elif arr.shape != (n,):
+        raise ShapeError(f"{name} must be a scalar or have {n} entries (one per joint), got shape {arr.shape}")
+    if not np.all(np.isfinite(arr) & (arr > 0)):
+        raise ParameterError(f"{name} must be finite and > 0 [s], got {arr.tolist()}")
+    return arr
+
+
+class JointLimitBounds(Term):
+    """Position and velocity limits as soft acceleration bounds on the arm joints (module docstring).
+
+    Args:
+        limits: the joints and their limits, e.g. :meth:`formulations.assembly.Assembly.joint_limits`.
+        horizon: the position horizon ``h`` [s], a scalar or one per joint.
+        velocity_horizon: ``h_v`` [s], at most ``h`` (the rows are then consistent at every
+            state within the limits) and at least the control period.
+
+    After each :meth:`fill`, :attr:`lo` and :attr:`hi` hold the step's bounds of the joints in
+    :attr:`names`.
+    """
+
+    name = "joint_limits"
+
+    def __init__(
+        self,
+        limits: JointLimits,
+        *,
+        horizon: ArrayLike = DEFAULT_HORIZON,
+        velocity_horizon: ArrayLike = DEFAULT_VELOCITY_HORIZON,
+    ) -> None:
+        if not isinstance(limits, JointLimits):
+            raise ParameterError(
+                f"JointLimitBounds needs a formulations.limits.JointLimits, got {type(limits).__name__}"
+            )
+        n_all = len(limits)
+        h = _horizon(horizon, n_all, "joint limit horizon")
+        hv = _horizon(velocity_horizon, n_all, "joint limit velocity_horizon")
+        if np.any(hv > h):
+            bad = [limits.names[k] for k in np.flatnonzero(hv > h)]
+            raise ParameterError(
+                f"joint limit velocity_horizon must be <= horizon (consistent rows inside the limits); at {bad}"
+            )
+        has_q = limits.q_index >= 0
+        bounded = (has_q & (np.isfinite(limits.lower) | np.isfinite(limits.upper))) | np.isfinite(limits.velocity)
+        keep = np.flatnonzero(bounded)
+        #: the limited joints (those with a row), their indices in ``v`` and ``q`` (-1: no position)
+        self.names = tuple(limits.names[k] for k in keep)
+        self.v_index = limits.v_index[keep]
+        self.q_index = np.where(has_q[keep], limits.q_index[keep], -1)
+        self.lower = np.where(has_q[keep], limits.lower[keep], -np.inf)
+        self.upper = np.where(has_q[keep], limits.upper[keep], np.inf)
+        self.velocity = limits.velocity[keep].copy()
+        self.horizon, self.velocity_horizon = h[keep], hv[keep]
+        self._has_q = self.q_index >= 0
+        self._q = np.full(keep.size, np.nan)
+        self.lo = np.full(keep.size, -np.inf)
+        self.hi = np.full(keep.size, np.inf)
+        self.L: Array = np.zeros((0, 0))
+
+    @property
+    def size(self) -> int:
+        """The number of limited joints (rows)."""
+        return len(self.names)
+
+    def shape(self, qp: HybridQP, command: Command) -> Shape:
+        if self.L.shape != (self.size, qp.nv):
+            if self.size and int(self.v_index.max()) >= qp.nv:
+                raise ShapeError(f"joint limits index v up to {int(self.v_index.max())}, the QP has nv={qp.nv}")
+            self.L = np.zeros((self.size, qp.nv))
+            self.L[np.arange(self.size), self.v_index] = 1.0
+        return Shape(ineq=2 * self.size, soft=self.size)
+
+    def bounds(self, q: Array, v: Array) -> tuple[Array, Array]:
+        """``(lo, hi)`` of the limited joints at the full state ``(q, v)`` (:func:`joint_limit_bounds`)."""
+        x = self._q
+        x[self._has_q] = q[self.q_index[self._has_q]]
+        return joint_limit_bounds(
+            x, v[self.v_index], self.lower, self.upper, self.velocity, self.horizon, self.velocity_horizon
+        )
+
+    def fill(self, w: Writer, ctx: StepContext, command: Command) -> None:
+        self.lo, self.hi = self.bounds(ctx.q, ctx.v)
+        w.ineq_qdd(self.L, self.lo, self.hi)
+
+    def active(self, qdd: Array, tol: float) -> NDArray[np.int8]:
+        """Per limited joint: ``+1`` where ``qdd`` is at (or past) its upper bound, ``-1`` at its lower, else 0."""
+        a = qdd[self.v_index]
+        out = (a >= self.hi - tol * (1.0 + np.abs(self.hi))).astype(np.int8)
+        out[a <= self.lo + tol * (1.0 + np.abs(self.lo))] = -1
+        return out
