@@ -48,12 +48,14 @@ LOAD_SHARING: tuple[str, ...] = ("pinv", "inertia", "torque")
 COOP: dict[str, Any] = {
     "mass": 2.0,  # box mass [kg] (0.3 x 0.3 x 0.2 m)
     "nominal_mass": 1.5,  # the robust adaptive law's model of it [kg]
-    "stroke": (-0.12, 0.06),  # slide of the box's bottom centre on the table [m] (x, y): 13.4 cm
+    # slide of the box's bottom centre on the table [m] (x, y): 11.7 cm, which keeps the 7-DoF arms' joints
+    # 0.038 rad inside their limits (a 13.4 cm slide to (-0.12, 0.06) would need left/joint4 0.011 rad past its own)
+    "stroke": (-0.10, 0.06),
     "t_start": 0.2,  # the slide starts [s] ...
-    "t_move": 0.4,  # ... and lasts [s] (peak speed 0.63 m/s, peak acceleration 3.9 m/s^2)
+    "t_move": 0.4,  # ... and lasts [s] (peak speed 0.55 m/s, peak acceleration 4.2 m/s^2)
     "lambda_d": 15.0,  # desired normal force on the table [N] (the box weighs 19.6 N)
     "squeeze": 20.0,  # desired squeeze along the grasp line [N]
-    "tau_limit": 38.0,  # joint torque limits [N m]: the start hold needs 37.1 (30.3 at the end), the slide 41.8
+    "tau_limit": 38.0,  # joint torque limits [N m]: the start hold needs 37.1 (31.4 at the end), the slide 40.8
     "computed_torque": {"k_p": 100.0, "k_v": 25.0, "k_f": 10.0},
     "robust_adaptive": {"k": 30.0, "k_u": 8.0, "k_f": 10.0, "Gamma": 0.1, "sigma0": 1.0, "theta_bar": 100.0},
 }

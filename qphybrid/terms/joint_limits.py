@@ -4,7 +4,9 @@ The QP decides accelerations, so a limit on ``q`` or ``qd`` becomes a bound on `
 each step from the measured ``(q, v)`` (the idea of TSID's ``TaskJointPosVelAccBounds``; the form
 here is our own).  One row per limited joint ``k``, ``lo_k <= qdd_k <= hi_k``, on the ``qdd`` block.
 
-Two horizons: ``h`` (position, default 0.1 s) and ``h_v`` (velocity, default 0.01 s, ``h_v <= h``).
+Two horizons: ``h`` (position, default 0.05 s) and ``h_v`` (velocity, default 0.01 s, ``h_v <= h``),
+and a margin ``m`` (default 1e-3, in the joint's unit): the position rows aim at ``[q_min + m,
+q_max - m]``, written ``q_min``, ``q_max`` below.
 
 Velocity: ``|v + h_v qdd| <= v_max``.  Where it binds, ``v' = (v_max - v) / h_v``: the speed
 tends to ``v_max`` without crossing it (sampled with a zero-order hold of period ``dt``: for
@@ -23,12 +25,16 @@ holds for ever once it holds (whatever the command); and then ``e' = -v >= -e / 
 + 1/h_v) e' + e / (h h_v) = 0``, two real poles ``-1/h`` and ``-1/h_v``: ``e(t) = A exp(-t/h) + B
 exp(-t/h_v)``, an approach without overshoot.  On the cap (``s = 0``) the row asks the
 deceleration ``v / h <= v_max / h``: take ``h >= v_max / a_brake`` for a joint that brakes at
-``a_brake``.  Far from the limit the row is loose: at rest ``e / (h h_v)``, 1000 rad/s^2 per radian
+``a_brake``.  Far from the limit the row is loose: at rest ``e / (h h_v)``, 2000 rad/s^2 per radian
 of distance with the defaults.  Sampled with a zero-order hold of period ``dt <= h_v / 2`` the
-same argument gives ``s_{n+1} >= s_n / 4 >= 0`` and ``e_{n+1} >= (1 - dt/h + (dt/h)^2 / 2) e_n >
-0``.  With ``h_v = h`` the row is ``(e - 2 h v) / h^2``, a critically damped approach;
+same argument gives ``s_{n+1} >= s_n / 4 >= 0`` and ``e_{n+1} >= e_n / 2 > 0``.  With ``h_v = h`` the row is ``(e - 2 h v) / h^2``, a critically damped approach;
 TSID's ``2 (e - h v) / h^2`` has damping ``1/sqrt(2)`` and overshoots when it binds in continuous
 time (TSID takes ``h`` as one control period and adds a viability bound).
+
+The margin covers what the QP's model does not see: the plant integrates the nonlinear
+dynamics within a step (the held torque, not the held acceleration), and an acceleration error
+``da`` of the nominal model moves a binding row's rest point ``da h h_v`` past its aim (5e-4 rad
+per rad/s^2 with the defaults).
 
 The two are combined as ``hi = min(position, velocity)``, ``lo = max(...)``.  For ``h_v <= h``
 they are consistent, ``lo <= hi``, at every state within both limits.  Beyond a limit they may
@@ -56,7 +62,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from formulations._checks import finite
+from formulations._checks import finite, positive
 from formulations.errors import ParameterError, ShapeError
 from formulations.limits import JointLimits
 from qphybrid.terms.base import Shape, Term
@@ -69,12 +75,14 @@ if TYPE_CHECKING:
 
 Array = NDArray[np.float64]
 
-__all__ = ["DEFAULT_HORIZON", "DEFAULT_VELOCITY_HORIZON", "JointLimitBounds", "joint_limit_bounds"]
+__all__ = ["DEFAULT_HORIZON", "DEFAULT_MARGIN", "DEFAULT_VELOCITY_HORIZON", "JointLimitBounds", "joint_limit_bounds"]
 
 #: The default position horizon ``h`` [s]: near a limit the speed towards it is at most distance / ``h``.
-DEFAULT_HORIZON = 0.1
+DEFAULT_HORIZON = 0.05
 #: The default velocity horizon ``h_v`` [s]: at least the control period, at most ``h``.
 DEFAULT_VELOCITY_HORIZON = 0.01
+#: The default margin [rad or m] inside the position limits that the rows aim at.
+DEFAULT_MARGIN = 1e-3
 
 
 def joint_limit_bounds(
@@ -125,7 +133,8 @@ class JointLimitBounds(Term):
         limits: the joints and their limits, e.g. :meth:`formulations.assembly.Assembly.joint_limits`.
         horizon: the position horizon ``h`` [s], a scalar or one per joint.
         velocity_horizon: ``h_v`` [s], at most ``h`` (the rows are then consistent at every
-            state within the limits) and at least the control period.
+            state within the limits) and at least twice the control period.
+        margin: how far inside the position limits the rows aim (>= 0, less than half a range).
 
     After each :meth:`fill`, :attr:`lo` and :attr:`hi` hold the step's bounds of the joints in
     :attr:`names`.
@@ -139,6 +148,7 @@ class JointLimitBounds(Term):
         *,
         horizon: ArrayLike = DEFAULT_HORIZON,
         velocity_horizon: ArrayLike = DEFAULT_VELOCITY_HORIZON,
+        margin: float = DEFAULT_MARGIN,
     ) -> None:
         if not isinstance(limits, JointLimits):
             raise ParameterError(
@@ -159,8 +169,16 @@ class JointLimitBounds(Term):
         self.names = tuple(limits.names[k] for k in keep)
         self.v_index = limits.v_index[keep]
         self.q_index = np.where(has_q[keep], limits.q_index[keep], -1)
-        self.lower = np.where(has_q[keep], limits.lower[keep], -np.inf)
-        self.upper = np.where(has_q[keep], limits.upper[keep], np.inf)
+        m = positive(margin, "joint limit margin", strict=False)
+        lower, upper = limits.lower[keep], limits.upper[keep]
+        narrow = has_q[keep] & (upper - lower <= 2.0 * m)
+        if narrow.any():
+            bad = [limits.names[k] for k, n in zip(keep, narrow, strict=True) if n]
+            raise ParameterError(f"joint limit margin {m} leaves no range at {bad}")
+        #: the bounds the position rows aim at (the limits moved inwards by ``margin``)
+        self.lower = np.where(has_q[keep], lower + m, -np.inf)
+        self.upper = np.where(has_q[keep], upper - m, np.inf)
+        self.margin = m
         self.velocity = limits.velocity[keep].copy()
         self.horizon, self.velocity_horizon = h[keep], hv[keep]
         self._has_q = self.q_index >= 0
