@@ -27,9 +27,10 @@ exp(-t/h_v)``, an approach without overshoot.  On the cap (``s = 0``) the row as
 deceleration ``v / h <= v_max / h``: take ``h >= v_max / a_brake`` for a joint that brakes at
 ``a_brake``.  Far from the limit the row is loose: at rest ``e / (h h_v)``, 2000 rad/s^2 per radian
 of distance with the defaults.  Sampled with a zero-order hold of period ``dt <= h_v / 2`` the
-same argument gives ``s_{n+1} >= s_n / 4 >= 0`` and ``e_{n+1} >= e_n / 2 > 0``.  With ``h_v = h`` the row is ``(e - 2 h v) / h^2``, a critically damped approach;
-TSID's ``2 (e - h v) / h^2`` has damping ``1/sqrt(2)`` and overshoots when it binds in continuous
-time (TSID takes ``h`` as one control period and adds a viability bound).
+same argument gives ``s_{n+1} >= s_n / 4 >= 0`` and ``e_{n+1} >= e_n / 2 > 0``.  With ``h_v = h``
+the row is ``(e - 2 h v) / h^2``, a critically damped approach; TSID's ``2 (e - h v) / h^2`` has
+damping ``1/sqrt(2)`` and overshoots when it binds in continuous time (TSID takes ``h`` as one
+control period and adds a viability bound).
 
 The margin covers what the QP's model does not see: the plant integrates the nonlinear
 dynamics within a step (the held torque, not the held acceleration), and an acceleration error
