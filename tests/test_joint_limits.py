@@ -101,6 +101,9 @@ def test_two_panda7_arms_slide_the_box_within_their_limits(tmp_path, capsys):
     table = urdf_joint_table()
     effort = np.array([table[f"joint{k}"]["effort"] for k in range(1, 8)] * 2)
     assert np.all(np.abs(H["tau"]) <= effort * (1 + 1e-9))  # within the URDF's effort limits
+    # the QP had a joint-limit row per joint (position and velocity from the URDF), never needing its slack
+    assert H["joint_limit_active"].shape == (800, 14) and H["slacks.joint_limits"].max() < 1e-9
+    assert np.all(H["mode"] == "hard")
     data = np.load(tmp_path / "cooperative_computed_torque.npz")
     assert abs(data["table_force"][-1] - COOP["lambda_d"]) < 1e-6
     assert abs(data["squeeze"][-1] - COOP["squeeze"]) < 1e-6

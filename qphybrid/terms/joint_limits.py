@@ -5,8 +5,9 @@ each step from the measured ``(q, v)`` (the idea of TSID's ``TaskJointPosVelAccB
 here is our own).  One row per limited joint ``k``, ``lo_k <= qdd_k <= hi_k``, on the ``qdd`` block.
 
 Two horizons: ``h`` (position, default 0.05 s) and ``h_v`` (velocity, default 0.01 s, ``h_v <= h``),
-and a margin ``m`` (default 1e-3, in the joint's unit): the position rows aim at ``[q_min + m,
-q_max - m]``, written ``q_min``, ``q_max`` below.
+and margins ``m`` (default 1e-3 rad or m) and ``m_v`` (0.01 rad/s or m/s): the position rows aim at
+``[q_min + m, q_max - m]``, written ``q_min``, ``q_max`` below, and the velocity rows at ``v_max -
+m_v``, written ``v_max``.
 
 Velocity: ``|v + h_v qdd| <= v_max``.  Where it binds, ``v' = (v_max - v) / h_v``: the speed
 tends to ``v_max`` without crossing it (sampled with a zero-order hold of period ``dt``: for
@@ -32,10 +33,12 @@ the row is ``(e - 2 h v) / h^2``, a critically damped approach; TSID's ``2 (e - 
 damping ``1/sqrt(2)`` and overshoots when it binds in continuous time (TSID takes ``h`` as one
 control period and adds a viability bound).
 
-The margin covers what the QP's model does not see: the plant integrates the nonlinear
+The margins cover what the QP's model does not see: the plant integrates the nonlinear
 dynamics within a step (the held torque, not the held acceleration), and an acceleration error
 ``da`` of the nominal model moves a binding row's rest point ``da h h_v`` past its aim (5e-4 rad
-per rad/s^2 with the defaults).
+per rad/s^2 with the defaults), and a binding velocity row's by ``da h_v`` (0.01 rad/s per
+rad/s^2).  The held torque of a fast arm does that: within a 1 ms step the acceleration drifts by
+``dt qddd / 2``, about 0.1 rad/s^2 for a Panda's elbow at full speed.
 
 The two are combined as ``hi = min(position, velocity)``, ``lo = max(...)``.  For ``h_v <= h``
 they are consistent, ``lo <= hi``, at every state within both limits.  Beyond a limit they may
@@ -76,7 +79,14 @@ if TYPE_CHECKING:
 
 Array = NDArray[np.float64]
 
-__all__ = ["DEFAULT_HORIZON", "DEFAULT_MARGIN", "DEFAULT_VELOCITY_HORIZON", "JointLimitBounds", "joint_limit_bounds"]
+__all__ = [
+    "DEFAULT_HORIZON",
+    "DEFAULT_MARGIN",
+    "DEFAULT_VELOCITY_HORIZON",
+    "DEFAULT_VELOCITY_MARGIN",
+    "JointLimitBounds",
+    "joint_limit_bounds",
+]
 
 #: The default position horizon ``h`` [s]: near a limit the speed towards it is at most distance / ``h``.
 DEFAULT_HORIZON = 0.05
@@ -84,6 +94,8 @@ DEFAULT_HORIZON = 0.05
 DEFAULT_VELOCITY_HORIZON = 0.01
 #: The default margin [rad or m] inside the position limits that the rows aim at.
 DEFAULT_MARGIN = 1e-3
+#: The default margin [rad/s or m/s] below the velocity limits.
+DEFAULT_VELOCITY_MARGIN = 1e-2
 
 
 def joint_limit_bounds(
@@ -136,6 +148,7 @@ class JointLimitBounds(Term):
         velocity_horizon: ``h_v`` [s], at most ``h`` (the rows are then consistent at every
             state within the limits) and at least twice the control period.
         margin: how far inside the position limits the rows aim (>= 0, less than half a range).
+        velocity_margin: how far below the velocity limits the rows aim (>= 0, less than the limit).
 
     After each :meth:`fill`, :attr:`lo` and :attr:`hi` hold the step's bounds of the joints in
     :attr:`names`.
@@ -150,6 +163,7 @@ class JointLimitBounds(Term):
         horizon: ArrayLike = DEFAULT_HORIZON,
         velocity_horizon: ArrayLike = DEFAULT_VELOCITY_HORIZON,
         margin: float = DEFAULT_MARGIN,
+        velocity_margin: float = DEFAULT_VELOCITY_MARGIN,
     ) -> None:
         if not isinstance(limits, JointLimits):
             raise ParameterError(
@@ -180,7 +194,13 @@ class JointLimitBounds(Term):
         self.lower = np.where(has_q[keep], lower + m, -np.inf)
         self.upper = np.where(has_q[keep], upper - m, np.inf)
         self.margin = m
-        self.velocity = limits.velocity[keep].copy()
+        m_v = positive(velocity_margin, "joint limit velocity_margin", strict=False)
+        slow = limits.velocity[keep] <= m_v
+        if slow.any():
+            bad = [limits.names[k] for k, n in zip(keep, slow, strict=True) if n]
+            raise ParameterError(f"joint limit velocity_margin {m_v} is not below the velocity limit at {bad}")
+        #: the speeds the velocity rows aim at (the limits less ``velocity_margin``)
+        self.velocity = limits.velocity[keep] - m_v
         self.horizon, self.velocity_horizon = h[keep], hv[keep]
         self._has_q = self.q_index >= 0
         self._q = np.full(keep.size, np.nan)
