@@ -70,7 +70,7 @@ def test_velocity_row_reaches_the_limit_as_a_first_order_lag_without_crossing():
     """|v + h_v qdd| <= v_max binding: v(t) = v_max - (v_max - v_0) exp(-t / h_v), from below."""
     h_v, dt = 0.02, 2e-4
     bounds = JointLimitBounds(one_joint().joint_limits(), horizon=0.1, velocity_horizon=h_v, margin=0.0)
-    t, q, v, active, plant = push(one_joint(), bounds, -0.95, 0.5, 500.0, 0.1, dt)
+    t, _, v, active, plant = push(one_joint(), bounds, -0.95, 0.5, 500.0, 0.1, dt)
     assert np.all(active == 1)  # the command (500 rad/s^2) saturates: the row binds from the first step
     ref = V_MAX - (V_MAX - 0.5) * np.exp(-t / h_v)
     assert np.max(np.abs(v - ref)) < 0.01 * (V_MAX - 0.5)  # sampling error O(dt / h_v) = 1 %
@@ -82,7 +82,7 @@ def test_position_row_stops_the_joint_at_the_limit_without_overshoot():
     h, h_v, dt = 0.1, 0.02, 2e-4
     e0, v0 = 0.2, 1.5  # inside the invariant set v <= e / h (1.5 <= 2)
     bounds = JointLimitBounds(one_joint().joint_limits(), horizon=h, velocity_horizon=h_v, margin=0.0)
-    t, q, v, active, plant = push(one_joint(), bounds, Q_MAX - e0, v0, 50.0, 1.0, dt)
+    t, q, _, active, plant = push(one_joint(), bounds, Q_MAX - e0, v0, 50.0, 1.0, dt)
     assert np.all(active == 1)
     # A + B = e0, A / h + B / h_v = v0 (e' = -v)
     A, B = np.linalg.solve(np.array([[1.0, 1.0], [1.0 / h, 1.0 / h_v]]), np.array([e0, v0]))
@@ -99,7 +99,7 @@ def test_the_margin_moves_the_rest_point_inside():
     """With margin m the joint comes to rest at q_max - m, approached from below."""
     m, dt = 0.05, 1e-3
     bounds = JointLimitBounds(one_joint().joint_limits(), margin=m)
-    t, q, v, active, plant = push(one_joint(), bounds, 0.0, 0.0, 20.0, 1.5, dt)
+    _, q, _, active, _ = push(one_joint(), bounds, 0.0, 0.0, 20.0, 1.5, dt)
     assert abs(q[-1] - (Q_MAX - m)) < 1e-3 * m and q.max() < Q_MAX - m
     assert np.all(active[-100:] == 1)
 
@@ -129,7 +129,7 @@ def test_a_state_beyond_the_limits_solves_where_hard_rows_are_infeasible():
 
 
 def reach_out(joint_limits):
-    """panda7 under the nominal computed torque law, told to take joint 4 from -1.2 to +0.3 rad (its upper limit: -0.07)."""
+    """panda7 under the nominal computed torque law: joint 4 from -1.2 to +0.3 rad (its upper limit: -0.07)."""
     asm = Assembly([Arm(panda7(), "arm")])
     q0 = neutral_configuration(asm.arms[0].model)
     q0[3] = -1.2
@@ -172,7 +172,7 @@ def test_options_are_checked():
         JointLimitBounds(asm.joint_limits(), horizon=[0.1, 0.1])
     with pytest.raises(ParameterError, match=r"margin 1.5 leaves no range at \['arm/joint1'\]"):
         JointLimitBounds(asm.joint_limits(), margin=1.5)
-    with pytest.raises(ParameterError, match="needs a formulations.limits.JointLimits, got dict"):
+    with pytest.raises(ParameterError, match=r"needs a formulations\.limits\.JointLimits, got dict"):
         JointLimitBounds({})
     assert math.isclose(HybridQP(asm).joint_limits.horizon[0], 0.05)
 
