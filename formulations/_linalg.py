@@ -17,6 +17,8 @@ def spd_solve(A: Array, B: Array) -> Array:
     Falls back to :func:`numpy.linalg.solve` (an LU) when ``A`` is not numerically positive
     definite, which raises ``LinAlgError`` for a singular ``A``.
     """
+    if A.shape[0] == 0:  # nothing to solve for (e.g. no internal forces with one grasp)
+        return np.zeros(B.shape)
     _, x, info = dposv(A, B)
     if info != 0:
         return np.asarray(np.linalg.solve(A, B), dtype=float)

@@ -80,6 +80,7 @@ from qphybrid.terms import (
 )
 from qphybrid.terms import FrictionPyramid as FrictionLimit
 from qphybrid.terms.motion import task_kind
+from qphybrid.threads import limit_by_default
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.intp]
@@ -149,6 +150,20 @@ class HybridQP:
     ) -> None:
         if not isinstance(assembly, Assembly):
             raise ParameterError(f"HybridQP needs a formulations.Assembly, got {type(assembly).__name__}")
+        limit_by_default()  # one BLAS thread for these small matrices (qphybrid.threads)
+        #: the constructor's keyword arguments (see :meth:`variant`)
+        self.options: dict[str, Any] = dict(
+            load_sharing=load_sharing,
+            solver=solver,
+            torque_limits=torque_limits,
+            weights=weights,
+            soft_constraints=soft_constraints,
+            baumgarte=baumgarte,
+            elimination=elimination,
+            active_tol=active_tol,
+            solver_options=solver_options,
+            limits=tuple(limits),
+        )
         self.assembly = assembly
         self.model = assembly.model
         self.weights = weights if weights is not None else Weights()
@@ -395,6 +410,13 @@ class HybridQP:
             objective=res.obj,
             result=res,
         )
+
+    def variant(self, **changes: Any) -> HybridQP:
+        """A new QP on the same assembly with the same options but ``changes`` (e.g. ``elimination="none"``).
+
+        A solver given as an object is shared; pass ``solver=<name>`` for a fresh one.
+        """
+        return HybridQP(self.assembly, **{**self.options, **changes})
 
     # ------------------------------------------------------------------ inspection
     def constraint_terms(self, q: ArrayLike, v: ArrayLike) -> tuple[Array, Array]:

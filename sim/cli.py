@@ -138,18 +138,41 @@ def _study_loads(args: argparse.Namespace) -> int:
 
 
 def _bench(args: argparse.Namespace) -> int:
+    from sim import bench_steps as steps
     from sim.bench import PLANT_TARGET, QP_TARGET, plant_report, qp_report
 
-    worst = 0.0
-    if args.what in ("all", "plant"):
+    what = args.what
+    worst: dict[str, float] = {}
+
+    def show(lines: list[str]) -> None:
+        print("\n".join(lines), end="\n\n", flush=True)
+
+    if what in ("all", "plant"):
         lines, ratio = plant_report()
-        print("\n".join(lines))
-        worst = max(worst, ratio / PLANT_TARGET)
-    if args.what in ("all", "qp"):
+        show(lines)
+        worst["plant"] = ratio / PLANT_TARGET
+    if what in ("all", "controller"):
+        lines, timings = steps.controller_report(None if what == "controller" or not args.quick else ["cooperative"])
+        show(lines)
+        worst["controller"] = timings["cooperative"].ratio / steps.CONTROLLER_TARGET
+    if what in ("all", "loop"):
+        lines, loop = steps.closed_loop_report()
+        show(lines)
+        worst["closed loop"] = loop.ratio / steps.CLOSED_LOOP_TARGET
+    if what in ("all", "scaling"):
+        lines, scale = steps.scaling_report()
+        show(lines)
+        worst["scaling"] = max(scale[6][0] / scale[2][0], scale[6][1] / scale[2][1]) / steps.SCALING_TARGET
+    if what in ("all", "blas"):
+        show(steps.blas_report()[0])
+    if what == "qp":
         lines, ratio = qp_report(solvers=not args.daqp_only)
-        print("\n".join(lines))
-        worst = max(worst, ratio / QP_TARGET)
-    print(f"\n{'within' if worst <= 1.0 else 'ABOVE'} the targets (worst ratio/target {worst:.2f})")
+        show(lines)
+        worst["qp"] = ratio / QP_TARGET
+    if worst:
+        summary = ", ".join(f"{k} {v:.2f}" for k, v in worst.items())
+        verdict = "within" if max(worst.values()) <= 1.0 else "ABOVE"
+        print(f"{verdict} the targets (ratio / target: {summary})")
     return 0
 
 
@@ -170,11 +193,19 @@ def build_parser() -> argparse.ArgumentParser:
     info.set_defaults(func=_info)
     bench = sub.add_parser(
         "bench",
-        help="time the plant and the controller step against their floors (ratios, one run)",
-        description="Speed as ratios against a floor measured in the same run (sim.bench).",
+        help="time the plant, the controller step, the closed loop and the scaling against floors (ratios)",
+        description="Speed as ratios against floors measured in the same run (sim.bench, sim.bench_steps).",
     )
-    bench.add_argument("what", nargs="?", choices=("all", "plant", "qp"), default="all")
-    bench.add_argument("--daqp-only", action="store_true", help="skip the per-solver table")
+    bench.add_argument(
+        "what",
+        nargs="?",
+        choices=("all", "plant", "controller", "loop", "scaling", "blas", "qp"),
+        default="all",
+        help="all (default), plant, controller (every scenario's step), loop (closed loop), scaling (1-6 arms), "
+        "blas (threads), qp (the QP alone, per solver and elimination)",
+    )
+    bench.add_argument("--daqp-only", action="store_true", help="qp: skip the per-solver table")
+    bench.add_argument("--quick", action="store_true", help="all: only the cooperative controller scenario")
     bench.set_defaults(func=_bench)
     _add_study_parser(sub)
     from sim.reproduce_part1 import register as register_reproduce

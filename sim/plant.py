@@ -117,6 +117,7 @@ from formulations._checks import as_matrix, as_vector, positive
 from formulations.assembly import Assembly
 from formulations.constraint_kernel import ConstraintKernel, ConstraintRows
 from formulations.errors import NonFiniteError, ParameterError, ShapeError, UnknownNameError
+from qphybrid.threads import limit_by_default
 from sim.contacts import ContactEvent, ElasticContacts
 from sim.disturbances import Disturbance, evaluate_checked
 from sim.errors import OffManifoldError, PlantStateError, SimulationDivergedError, StepSizeWarning
@@ -197,6 +198,7 @@ class Plant:
     ) -> None:
         if not isinstance(assembly, Assembly):
             raise ParameterError(f"assembly must be a formulations.assembly.Assembly, got {type(assembly).__name__}")
+        limit_by_default()  # one BLAS thread for these small matrices (qphybrid.threads)
         self.assembly = assembly
         self.dt = positive(dt, "dt")
         if method not in METHODS:

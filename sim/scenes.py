@@ -111,17 +111,37 @@ def two_arms_box_on_table(
     return two_arms_box(ndof, [Contact(table, "object", np.array([0.0, 0.0, -0.1]))], **kw)  # type: ignore[arg-type]
 
 
-def three_arms_object(arm: ArmSource | None = None, *, tool_frame: str = "tool") -> Assembly:
-    """Three arms (built-in 7-DoF by default) at 120 degrees, welded around a 3 kg body."""
+def arms_around_object(n: int, arm: ArmSource | None = None, *, tool_frame: str = "tool") -> Assembly:
+    """``n`` arms (built-in 7-DoF by default) at equal angles around a 3 kg body, each welded to it.
+
+    Arm ``k`` stands 0.65 m from the body's centre at yaw ``2 pi k / n``, facing it, and holds it
+    0.15 m from its centre.  The scene of the arm-count scaling benchmark (``qphybrid bench``).
+    """
+    if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+        raise ParameterError(f"the number of arms must be an integer >= 1, got {n!r}")
     model, tool = _arm(arm, 7, tool_frame)
     arms, grasps = [], []
-    for k in range(3):
-        yaw = 2 * np.pi * k / 3
+    for k in range(n):
+        yaw = 2 * np.pi * k / n
         base = pin.SE3(_rot("z", yaw + np.pi), _rot("z", yaw) @ np.array([0.65, 0.0, 0.0]))
         arms.append(Arm(model, f"arm{k}", base, tool))
         offset = _rot("z", yaw) @ np.array([0.15, 0.0, 0.0])
         grasps.append(Grasp(f"arm{k}", pin.SE3(_rot("z", yaw) @ _rot("y", np.pi / 2), offset)))
     return Assembly(arms, RigidObject(3.0, np.diag([0.03, 0.03, 0.04])), grasps)
+
+
+#: The posture each arm of :func:`arms_around_object` starts from (the first arm's grasp places the body).
+AROUND_POSTURE = (0.1, 0.5, 0.0, -1.3, 0.0, 0.8, 0.2)
+
+
+def arms_around_object_q(assembly: Assembly) -> np.ndarray:
+    """A closed configuration of :func:`arms_around_object` from :data:`AROUND_POSTURE`, within the joint limits."""
+    return closed_configuration(assembly, {a.name: np.array(AROUND_POSTURE) for a in assembly.arms})
+
+
+def three_arms_object(arm: ArmSource | None = None, *, tool_frame: str = "tool") -> Assembly:
+    """Three arms (built-in 7-DoF by default) at 120 degrees, welded around a 3 kg body."""
+    return arms_around_object(3, arm, tool_frame=tool_frame)
 
 
 def planar_two_link_on_wall(a: float = 1.2, stiffness: float | None = None, damping: float = 0.0) -> Assembly:

@@ -24,6 +24,18 @@ _DAQP_STATUS = {
 }
 
 
+_MAX_SLOTS = 8
+
+
+class _Slot:
+    """One DAQP workspace: its problem (stacked problems are refilled in place), model, last Hessian, senses."""
+
+    __slots__ = ("P", "P_shape", "model", "problem", "sense")
+
+    def __init__(self, problem: Problem | None, model: Any, P: bytes, sense: np.ndarray, shape: Any) -> None:
+        self.problem, self.model, self.P, self.sense, self.P_shape = problem, model, P, sense, shape
+
+
 class DaqpSolver(QPSolver):
     """DAQP through its own ``daqp.Model`` (set up once, then updated): the fast path.
 
@@ -46,8 +58,13 @@ class DaqpSolver(QPSolver):
         self._settings = dict(self.options)
         self._model: Any = None
         self._key: tuple[int, int, int, bool, bool] | None = None
+        # one DAQP workspace per preallocated problem (a controller alternates its hard and soft layouts)
+        self._slots: dict[Any, _Slot] = {}
+        self._last: Any = None
 
     def _reset(self) -> None:
+        """Forget the workspace of the last problem (after a failure it is set up afresh)."""
+        self._slots.pop(self._last, None)
         self._model = None
         self._key = None
 
@@ -58,8 +75,6 @@ class DaqpSolver(QPSolver):
         self._Ac = np.zeros((m_in + m_eq, n))
         self._bu = np.zeros(ms + m_in + m_eq)
         self._bl = np.zeros(ms + m_in + m_eq)
-        self._sense = np.zeros(ms + m_in + m_eq, dtype=np.intc)
-        self._sense[ms + m_in :] = 5
 
     def _fill(self, problem: Problem) -> None:
         ms, m_in, n = self._ms, problem.m_in, problem.n
@@ -82,39 +97,48 @@ class DaqpSolver(QPSolver):
         if st is not None:  # zero-copy: the problem's arrays are views into DAQP-ordered buffers
             Ac, bu, bl, ms = st
             bl[ms + m_in :] = bu[ms + m_in :]
-            if key != self._key:
-                self._sense = np.zeros(bu.shape[0], dtype=np.intc)
-                self._sense[ms + m_in :] = 5
-                self._ms = ms
-        else:
-            if key != self._key:
+            slot_key: Any = (id(problem), key)
+        else:  # one workspace over our own buffers, rebuilt when the shape changes
+            plain = self._slots.get("plain")
+            if plain is None or plain.P_shape != key:
+                self._slots.pop("plain", None)
                 self._buffers(problem)
             self._fill(problem)
             Ac, bu, bl, ms = self._Ac, self._bu, self._bl, self._ms
-        if key != self._key or self._model is None or warm is not None:
+            slot_key = "plain"
+        self._last = slot_key
+        slot = self._slots.get(slot_key)
+        if slot is not None and slot.problem is not problem and st is not None:
+            slot = None  # another problem at a reused id
+        if slot is None or warm is not None:
+            sense = np.zeros(bu.shape[0], dtype=np.intc)
+            sense[ms + m_in :] = 5
             model = self._daqp.Model()
             if self._settings:
                 model.settings = self._settings
             kwargs: dict[str, Any] = {}
             if warm is not None:
                 kwargs["primal_start"] = warm.x
-            flag, _ = model.setup(problem.P, problem.q, Ac, bu, bl, self._sense, **kwargs)
+            flag, _ = model.setup(problem.P, problem.q, Ac, bu, bl, sense, **kwargs)
             if flag < 0:
                 self._reset()
                 return _Raw(None, None, None, None, False, f"setup exitflag {flag}", None)
-            self._model, self._key = model, key
-            self._P_prev = problem.P.tobytes()
+            if len(self._slots) >= _MAX_SLOTS:
+                self._slots.pop(next(iter(self._slots)))
+            slot = _Slot(problem if st is not None else None, model, problem.P.tobytes(), sense, key)
+            self._slots[slot_key] = slot
         else:
             # an unchanged Hessian keeps DAQP's factorization: the per-step cost then drops by a third
             P_now = problem.P.tobytes()  # bitwise: cheaper than np.array_equal, and as exact
-            if P_now == self._P_prev:
-                flag = self._model.update(f=problem.q, A=Ac, bupper=bu, blower=bl)
+            if P_now == slot.P:
+                flag = slot.model.update(f=problem.q, A=Ac, bupper=bu, blower=bl)
             else:
-                flag = self._model.update(H=problem.P, f=problem.q, A=Ac, bupper=bu, blower=bl)
-                self._P_prev = P_now
+                flag = slot.model.update(H=problem.P, f=problem.q, A=Ac, bupper=bu, blower=bl)
+                slot.P = P_now
             if flag < 0:
                 self._reset()
                 return _Raw(None, None, None, None, False, f"update exitflag {flag}", None)
+        self._model, self._key = slot.model, key
         x, fval, exitflag, info = self._model.solve()
         if exitflag < 1:
             status = f"exitflag {exitflag} ({_DAQP_STATUS.get(int(exitflag), 'unknown')})"

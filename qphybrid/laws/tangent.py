@@ -168,11 +168,11 @@ class SurfaceTangentTask(AccelerationTask):
             T = hit[1]
         drift = T @ acc
         drift[: self.layout.n_positions] += sp.tangent_drift[: self.layout.n_positions]  # d/dt(J_t) pdot
-        key = ("object only", fid)
-        object_only = ctx.constants.get(key)
+        object_only = ctx.constants.get(("object only", fid))
         if object_only is None:
             parent = model.frames[fid].parentJoint
-            object_only = ctx.constants[key] = bool(ctx.object_root and parent == ctx.assembly.object_joint)
+            object_only = bool(ctx.object_root and parent == ctx.assembly.object_joint)
+            ctx.constants[("object only", fid)] = object_only
         return TaskRows(T @ J6, self.target - drift, None, object_only)
 
 
