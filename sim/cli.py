@@ -172,7 +172,7 @@ def _bench(args: argparse.Namespace) -> int:
     if worst:
         summary = ", ".join(f"{k} {v:.2f}" for k, v in worst.items())
         verdict = "within" if max(worst.values()) <= 1.0 else "ABOVE"
-        print(f"{verdict} the targets (ratio / target: {summary})")
+        print(f"{verdict} the targets (worst ratio/target {max(worst.values()):.2f}; ratio / target: {summary})")
     return 0
 
 
