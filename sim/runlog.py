@@ -69,6 +69,15 @@ def closed_loop(
     return time.perf_counter() - t0
 
 
+def real_time_factor(history: Mapping[str, Array], wall_time: float) -> float:
+    """Simulated time over wall time of a closed loop (> 1: faster than real time), from its history's ``t``."""
+    t = np.asarray(history["t"])
+    if t.size == 0 or wall_time <= 0.0:
+        return float("nan")
+    dt = float(t[1] - t[0]) if t.size > 1 else 0.0
+    return (float(t[-1] - t[0]) + dt) / wall_time
+
+
 def rms(x: Array, axis: int = 0) -> Array:
     """Root mean square along ``axis``."""
     return np.sqrt(np.mean(np.square(x), axis=axis))

@@ -32,6 +32,7 @@ from sim.runlog import (
     closed_loop,
     figure_setup,
     print_table,
+    real_time_factor,
     rms,
     validate_name,
 )
@@ -155,6 +156,7 @@ def _summary(
         "soft steps": f"{int((H['mode'] == 'soft').sum())}",
         "solve/step [us]": f"{1e6 * np.mean(H['step_time']):.0f}",
         "wall [s]": f"{wall_time:.1f}",
+        "real-time factor": f"{real_time_factor(H, wall_time):.2f}",
     }
 
 

@@ -25,7 +25,16 @@ import numpy as np
 from formulations.arms import planar_two_link
 from formulations.assembly import Arm, Assembly, Contact
 from formulations.surfaces import wall_x
-from sim.runlog import Array, check_out_dir, closed_loop, figure_setup, print_table, rms, validate_name
+from sim.runlog import (
+    Array,
+    check_out_dir,
+    closed_loop,
+    figure_setup,
+    print_table,
+    real_time_factor,
+    rms,
+    validate_name,
+)
 from sim.view.run import save_run, view_recorder
 
 __all__ = ["WALL", "WALL_LAWS", "run_wall", "view_assembly"]
@@ -114,6 +123,7 @@ def _summary(name: str, H: dict[str, Array], tau_max: Array, wall_time: float) -
         "limit steps": f"{int(H['limit_bound'].any(axis=1).sum())}",
         "solve/step [us]": f"{1e6 * np.mean(H['step_time']):.0f}",
         "wall [s]": f"{wall_time:.1f}",
+        "real-time factor": f"{real_time_factor(H, wall_time):.2f}",
     }
 
 

@@ -92,3 +92,10 @@ def test_unwritable_out_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[st
     assert run_cli(["run", "wall", "--out", str(blocker / "sub")]) == 2
     err = capsys.readouterr().err
     assert "cannot write to output directory" in err and err.count("\n") == 1
+
+
+def test_real_time_factor_is_simulated_over_wall_time():
+    from sim.runlog import real_time_factor
+
+    assert real_time_factor({"t": np.array([0.0, 1e-3, 2e-3])}, 1.5e-3) == pytest.approx(2.0)
+    assert np.isnan(real_time_factor({"t": np.zeros(0)}, 1.0))
