@@ -220,8 +220,5 @@ def posture_task(
         names = None
     else:
         names = tuple(joints)
-        cols = _joint_columns(assembly, names)
+        cols = joint_columns(assembly, names)
     return JointAccelerationTask(kp * err[cols] - kd * v[cols], names, weight)
-
-
-_joint_columns = joint_columns

@@ -39,7 +39,7 @@ from qphybrid.laws.base import Demand, Law, check_same_model
 from qphybrid.laws.cooperative import internal_force_coordinates
 from qphybrid.laws.grasp_geometry import GraspGeometry, internal_force_basis, measured_wrenches, stack_wrenches
 from qphybrid.laws.tangent import SURFACE_TASKS, SurfaceTangentTask, TaskLayout, exact_surface, tangent_measurement
-from qphybrid.laws.targets import ForceMotionTargets, Targets
+from qphybrid.laws.targets import ForceMotionTargets, Targets, cooperative_forces
 from qphybrid.laws.tasks import DesiredVector, OrientationTrajectory, TangentErrors, TangentTask, check_time
 from qphybrid.laws.trajectory import Trajectory
 from qphybrid.tasks import AccelerationTask, ObjectAccelerationTask
@@ -274,21 +274,8 @@ class CooperativeAccelerationLaw(Law):
         self.n_t = self.layout.dim
         self.frame = assembly.model.getFrameId("contact0") if self.m else assembly.object_frame
         self.task = TangentTask(x_td, self.layout.n_positions, self.layout.angular, orientation, who)
-        if self.m == 1:
-            if lambda_d is None:
-                raise ParameterError(f"{who}: the object touches a surface; pass lambda_d (desired normal force, N)")
-            self.lambda_d: DesiredVector | None = DesiredVector(lambda_d, 1, "lambda_d")
-        else:
-            if lambda_d is not None:
-                raise ParameterError(f"{who}: lambda_d given but the assembly has no surface contact (m = 0)")
-            self.lambda_d = None
-        if f_cl_d is not None and F_int_d is not None:
-            raise ParameterError(f"{who}: give the desired internal force as f_cl_d or as F_int_d, not both")
-        self.F_int_d = DesiredVector(F_int_d, self.geometry.n_rows, "F_int_d") if F_int_d is not None else None
-        self.f_cl_d = (
-            DesiredVector(np.zeros(self.m_c) if f_cl_d is None else f_cl_d, self.m_c, "f_cl_d")
-            if F_int_d is None
-            else None
+        self.lambda_d, self.f_cl_d, self.F_int_d = cooperative_forces(
+            who, self.m, self.m_c, self.geometry.n_rows, lambda_d, f_cl_d, F_int_d
         )
         e0 = np.zeros(self.l) if e_F0 is None else as_vector(e_F0, self.l, "e_F0")
         self.targets = ForceMotionTargets(who, self.n_t, self.l, k_p=k_p, k_v=k_v, k_f=k_f, e0=e0)

@@ -106,9 +106,8 @@ from qphybrid.laws.base import Demand, Law, check_same_model
 from qphybrid.laws.constraint_space import ParameterAdaptation, constraint_space_regressor
 from qphybrid.laws.grasp_geometry import GraspGeometry, measured_wrenches
 from qphybrid.laws.tangent import SurfaceTangentTask, TaskLayout
-from qphybrid.laws.targets import ForceMotionTargets, Targets
+from qphybrid.laws.targets import ForceMotionTargets, Targets, cooperative_forces
 from qphybrid.laws.tasks import (
-    DesiredVector,
     OrientationTrajectory,
     SampledStates,
     TangentErrors,
@@ -338,22 +337,9 @@ class _CooperativeLaw(Law):
             n_pos, angular = 3 - sp.m, 3
         self.n_positions = n_pos
         self.task = TangentTask(x_td, n_pos, angular, orientation, who)
-        if self.m == 1:
-            if lambda_d is None:
-                raise ParameterError(f"{who}: the object touches a surface; pass lambda_d (desired normal force, N)")
-            self.lambda_d: DesiredVector | None = DesiredVector(lambda_d, 1, "lambda_d")
-        else:
-            if lambda_d is not None:
-                raise ParameterError(f"{who}: lambda_d given but the assembly has no surface contact (m = 0)")
-            self.lambda_d = None
-        if f_cl_d is not None and F_int_d is not None:
-            raise ParameterError(f"{who}: give the desired internal force as f_cl_d or as F_int_d, not both")
-        self.f_cl_d: DesiredVector | None = None
-        self.F_int_d: DesiredVector | None = None
-        if F_int_d is not None:
-            self.F_int_d = DesiredVector(F_int_d, sum(sp.d_g), "F_int_d")
-        else:
-            self.f_cl_d = DesiredVector(np.zeros(self.m_c) if f_cl_d is None else f_cl_d, self.m_c, "f_cl_d")
+        self.lambda_d, self.f_cl_d, self.F_int_d = cooperative_forces(
+            who, self.m, self.m_c, sum(sp.d_g), lambda_d, f_cl_d, F_int_d
+        )
         self.k_f = diagonal_gain(k_f, self.l, "k_f")
         e0 = np.zeros(self.l) if e_F0 is None else as_vector(e_F0, self.l, "e_F0")
         self._e_F0 = e0

@@ -18,16 +18,19 @@ times the error measured at the call, the first call at the initial value.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from qphybrid.laws.tasks import SampledStates, TangentErrors, diagonal_gain
+from formulations.errors import ParameterError
+from qphybrid.laws.tasks import DesiredVector, SampledStates, TangentErrors, diagonal_gain
 
 Vector = NDArray[np.float64]
+Target = ArrayLike | Callable[[float], ArrayLike]
 
-__all__ = ["ForceMotionTargets", "Targets"]
+__all__ = ["CooperativeForces", "ForceMotionTargets", "Targets", "cooperative_forces"]
 
 
 class Targets(NamedTuple):
@@ -66,3 +69,32 @@ class ForceMotionTargets:
     def reset(self) -> None:
         """The integral back to its initial value."""
         self.states.reset()
+
+
+class CooperativeForces(NamedTuple):
+    """The desired forces of a Part III law: ``lambda_d`` (with a surface) and the internal force,
+    as ``f_cl_d`` in the coordinates of ``S`` or as a stacked wrench ``F_int_d`` (one of them is None)."""
+
+    lambda_d: DesiredVector | None
+    f_cl_d: DesiredVector | None
+    F_int_d: DesiredVector | None
+
+
+def cooperative_forces(
+    who: str, m: int, m_c: int, n_rows: int, lambda_d: Target | None, f_cl_d: Target | None, F_int_d: Target | None
+) -> CooperativeForces:
+    """Check and wrap the desired forces of a Part III law (``m`` surfaces, ``m_c`` internal coordinates)."""
+    if m == 1:
+        if lambda_d is None:
+            raise ParameterError(f"{who}: the object touches a surface; pass lambda_d (desired normal force, N)")
+        lam = DesiredVector(lambda_d, 1, "lambda_d")
+    else:
+        if lambda_d is not None:
+            raise ParameterError(f"{who}: lambda_d given but the assembly has no surface contact (m = 0)")
+        lam = None
+    if f_cl_d is not None and F_int_d is not None:
+        raise ParameterError(f"{who}: give the desired internal force as f_cl_d or as F_int_d, not both")
+    if F_int_d is not None:
+        return CooperativeForces(lam, None, DesiredVector(F_int_d, n_rows, "F_int_d"))
+    f_cl = DesiredVector(np.zeros(m_c) if f_cl_d is None else f_cl_d, m_c, "f_cl_d")
+    return CooperativeForces(lam, f_cl, None)
