@@ -1,0 +1,106 @@
+"""One evaluation per control step (qphybrid.context) and the QP's terms as an extension point (qphybrid.terms)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from formulations.dynamics import constraint_terms
+from formulations.errors import ParameterError
+from formulations.grasp import generalized_inverse, grasp_matrix, virtual_inertia
+from qphybrid import Command, HybridController, HybridQP, Measurement, ObjectAccelerationTask, posture_task
+from qphybrid.laws import ConstantOrientation, CooperativeAccelerationLaw, PolynomialTrajectory
+from qphybrid.load_sharing import internal_projector
+from qphybrid.terms import Shape, Term
+from sim.scenes import two_arms_box, two_arms_box_on_table, two_arms_box_q
+
+TABLE_ROWS = (0, 1, 3, 4, 5)
+
+
+def _box_law(asm, q0):
+    data = asm.create_data()
+    pin.framesForwardKinematics(asm.model, data, q0)
+    p = data.oMf[asm.model.getFrameId("contact0")].translation
+    x_t0 = np.asarray(asm.contacts[0].surface.tangent_coordinates(p))
+    traj = PolynomialTrajectory.rest_to_rest(x_t0, x_t0 + np.array([0.02, -0.01]), 0.3)
+    R0 = data.oMf[asm.object_frame].rotation.copy()
+    return CooperativeAccelerationLaw(
+        asm, traj, orientation=ConstantOrientation(R0), lambda_d=10.0, k_p=100.0, k_v=25.0, k_f=10.0
+    )
+
+
+def test_a_controller_step_computes_the_kinematics_once(monkeypatch):
+    """The law, the tasks and the QP read one StepContext: one computeAllTerms, no other kinematics pass."""
+    asm = two_arms_box_on_table(7)
+    q0 = two_arms_box_q(asm)
+    ctrl = HybridController(asm, _box_law(asm, q0), load_sharing="inertia")
+    m = Measurement(0.0, q0, np.zeros(asm.nv), {"contact0": 10.0}, {"left": np.zeros(6), "right": np.zeros(6)})
+    ctrl.torques(0.0, m)  # first step: layouts and caches
+    calls: dict[str, int] = {}
+    for name in ("computeAllTerms", "forwardKinematics", "framesForwardKinematics", "crba", "computeJointJacobians"):
+        original = getattr(pin, name)
+
+        def counted(*args, _name=name, _f=original, **kw):
+            calls[_name] = calls.get(_name, 0) + 1
+            return _f(*args, **kw)
+
+        monkeypatch.setattr(pin, name, counted)
+    for k in range(1, 4):
+        ctrl.torques(1e-3 * k, m._replace(t=1e-3 * k))
+    assert calls == {"computeAllTerms": 3}
+
+
+def test_the_context_holds_the_state_terms_of_independent_references():
+    """J_c, drift (formulations.dynamics), Q_s (formulations.grasp) and the projectors (qphybrid.load_sharing)."""
+    asm = two_arms_box_on_table(7)
+    q = two_arms_box_q(asm)
+    v = asm.project_velocity(q, np.random.default_rng(4).normal(scale=0.3, size=asm.nv))
+    qp = HybridQP(asm, load_sharing="inertia")
+    ctx = qp.evaluate(q, v)
+    J, drift = constraint_terms(asm, asm.create_data(), q, v)
+    np.testing.assert_allclose(ctx.J, J, atol=1e-12)
+    np.testing.assert_allclose(ctx.drift, drift, atol=1e-11)
+    Q = grasp_matrix(asm.grasp_offsets(asm.create_data(), q))
+    np.testing.assert_allclose(ctx.grasp_matrix, Q, atol=1e-12)
+    np.testing.assert_allclose(ctx.generalized_inverse(None), np.linalg.pinv(Q), atol=1e-10)
+    M = virtual_inertia(asm.grasp_offsets(asm.create_data(), q), 1.0)
+    W = np.linalg.inv(M)
+    np.testing.assert_allclose(ctx.generalized_inverse(W), generalized_inverse(Q, "inertia", M=M), atol=1e-10)
+    np.testing.assert_allclose(ctx.internal_projector(W), internal_projector(Q, W), atol=1e-10)
+    assert ctx.internal_projector(W) is ctx.internal_projector(W)  # once per step
+    first = ctx.grasp_matrix
+    qp.evaluate(q, v)
+    assert ctx.grasp_matrix is not first  # a new step, a new evaluation
+
+
+class _TighterTorques(Term):
+    """A user's limit: |tau_i| <= cap on the actuated joints (a new class, no other code changed)."""
+
+    name = "tighter_torques"
+
+    def __init__(self, cap: float) -> None:
+        self.cap = cap
+
+    def shape(self, qp, command):
+        return Shape(ineq=qp.na)
+
+    def fill(self, w, ctx, command):
+        w.ineq_tau(None, -self.cap, self.cap)
+
+
+def test_a_new_limit_is_a_new_term():
+    """A Term given as limits= binds like the built-in torque box with the same numbers."""
+    asm = two_arms_box(7)
+    q = two_arms_box_q(asm)
+    v = np.zeros(asm.nv)
+    cmd = Command(tasks=(ObjectAccelerationTask(np.array([0.0, 0.0, 2.0, 0.0, 0.0, 0.0])), posture_task(asm, q, v, q)))
+    free = HybridQP(asm, torque_limits=1e3).solve(q, v, cmd)
+    cap = 0.8 * float(np.max(np.abs(free.tau)))
+    builtin = HybridQP(asm, torque_limits=cap).solve(q, v, cmd)
+    custom = HybridQP(asm, torque_limits=1e3, limits=[_TighterTorques(cap)]).solve(q, v, cmd)
+    assert np.max(np.abs(builtin.tau)) == pytest.approx(cap, rel=1e-6)  # the cap binds
+    np.testing.assert_allclose(custom.tau, builtin.tau, atol=1e-6)
+    np.testing.assert_allclose(custom.qdd, builtin.qdd, atol=1e-6)
+    with pytest.raises(ParameterError, match="limits must be qphybrid.terms.Term objects, got str"):
+        HybridQP(asm, limits=["tau <= 5"])  # type: ignore[list-item]
