@@ -102,5 +102,5 @@ def test_a_new_limit_is_a_new_term():
     assert np.max(np.abs(builtin.tau)) == pytest.approx(cap, rel=1e-6)  # the cap binds
     np.testing.assert_allclose(custom.tau, builtin.tau, atol=1e-6)
     np.testing.assert_allclose(custom.qdd, builtin.qdd, atol=1e-6)
-    with pytest.raises(ParameterError, match="limits must be qphybrid.terms.Term objects, got str"):
+    with pytest.raises(ParameterError, match=r"limits must be qphybrid\.terms\.Term objects, got str"):
         HybridQP(asm, limits=["tau <= 5"])  # type: ignore[list-item]
