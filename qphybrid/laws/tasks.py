@@ -132,7 +132,8 @@ class DesiredVector:
         if callable(value):
             self._fun = value
         else:
-            self._const = as_vector(np.atleast_1d(np.asarray(value, dtype=float)), self.size, name)
+            self._const = as_vector(np.atleast_1d(np.array(value, dtype=float)), self.size, name)
+            self._const.flags.writeable = False
 
     @property
     def constant(self) -> Vector | None:
@@ -140,9 +141,9 @@ class DesiredVector:
         return None if self._const is None else self._const.copy()
 
     def __call__(self, t: float) -> Vector:
-        """The value at ``t`` (checked: shape ``(size,)``, finite)."""
+        """The value at ``t`` (checked: shape ``(size,)``, finite; a constant is one read-only array)."""
         if self._const is not None:
-            return self._const.copy()
+            return self._const
         assert self._fun is not None
         raw = self._fun(t)
         return as_vector(np.atleast_1d(np.asarray(raw, dtype=float)), self.size, f"{self.name}({t})")
@@ -182,10 +183,14 @@ class ConstantOrientation:
 
     def __init__(self, R: ArrayLike) -> None:
         self.R = _rotation(R, "R")
+        point = OrientationPoint(self.R.copy(), np.zeros(3), np.zeros(3))
+        for a in point:
+            a.flags.writeable = False
+        self._point = point
 
     def __call__(self, t: float) -> OrientationPoint:
-        """``(R, 0, 0)``."""
-        return OrientationPoint(self.R.copy(), np.zeros(3), np.zeros(3))
+        """``(R, 0, 0)`` (the same read-only arrays at every ``t``)."""
+        return self._point
 
 
 class AxisRotation:

@@ -109,8 +109,8 @@ class InternalForce(Term):
 
     def fill(self, w: Writer, ctx: StepContext, command: Command) -> None:
         assert command.f_int is not None  # the term exists only when the command has f_int
-        P_int = ctx.internal_projector(self.W_int)
-        f_star = P_int @ _sized(command.f_int, self.n_g, "Command f_int (stacked grasp rows)")
+        f = _sized(command.f_int, self.n_g, "Command f_int (stacked grasp rows)")
+        f_star = f - ctx.generalized_inverse(self.W_int) @ (ctx.grasp_matrix @ f)  # P_W f, the internal part
         wi = float(command.f_int_weight)
         if self._ix is None:
             idx = np.arange(w.elim.lam.start, w.elim.lam.stop)[self.rows]
@@ -118,5 +118,6 @@ class InternalForce(Term):
         if self.W is not None:  # the load-sharing piece centred on f*: (F - f*)^T W (F - f*)
             w.q[self._idx] -= 2.0 * self.w_ls * (self.W @ f_star)
         if wi > 0.0:
+            P_int = ctx.internal_projector(self.W_int)
             w.P[self._ix] += 2.0 * wi * (P_int.T @ P_int)
             w.q[self._idx] -= 2.0 * wi * (P_int.T @ f_star)
