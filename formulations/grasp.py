@@ -128,7 +128,7 @@ def grasp_matrix(offsets: ArrayLike, kinds: Sequence[str] | None = None) -> Arra
         UnknownNameError: a kind other than ``"weld"``/``"point"``.
     """
     r = _as_offsets(offsets)
-    v, dim = r.shape
+    v = r.shape[0]
     return grasp_matrix_unchecked(r, _as_kinds(kinds, v))
 
 
