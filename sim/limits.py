@@ -82,6 +82,9 @@ class LimitReport:
         return "\n".join(lines)
 
 
+_MAX = np.maximum.reduce
+
+
 class JointLimitMonitor:
     """Watches ``q`` and ``v`` against :class:`JointLimits` after every step (a few vector comparisons)."""
 
@@ -113,11 +116,11 @@ class JointLimitMonitor:
     ) -> list[JointLimitEvent]:
         """The crossings of the step from ``(t0, q0, v0)`` to ``(t1, q1, v1)``."""
         self.report.steps += 1
-        if not self._any_out:
+        if not self._any_out:  # the fast path: nothing beyond a limit, before or after (no Python wrappers)
             x = q1[self._q_at]
-            past = np.maximum(x - self._hi, self._lo - x).max(initial=-1.0) > 0.0
-            if not past and (np.abs(v1[self._v_at]) - self._vmax).max(initial=-1.0) <= 0.0:
-                return []  # the fast path: nothing beyond a limit, before or after
+            past = self._qi.size and _MAX(np.maximum(x - self._hi, self._lo - x)) > 0.0
+            if not past and not (self._vi.size and _MAX(np.abs(v1[self._v_at]) - self._vmax) > 0.0):
+                return []
         return self._update(t0, t1, q0, v0, q1, v1, count=True)
 
     def _update(
