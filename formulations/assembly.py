@@ -31,7 +31,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from formulations._checks import as_spd, as_vector, positive
 from formulations.arms import TOOL_FRAME
-from formulations.errors import ConstraintViolationError, ParameterError, ShapeError, UnknownNameError
+from formulations.errors import ConstraintViolationError, NotSPDError, ParameterError, ShapeError, UnknownNameError
 from formulations.surfaces import Surface
 
 SEP = "/"
@@ -84,7 +84,9 @@ class RigidObject:
 
     The object frame's origin is the centre of mass.  ``planar=True`` makes it
     a planar body (x, y, rotation about z) for planar scenes; only ``I_zz``
-    then matters.
+    then matters.  The inertia must be symmetric and positive definite (a point
+    mass, ``inertia = 0``, would make the object's mass matrix singular); for a
+    planar body it must be positive semi-definite with ``I_zz > 0``.
     """
 
     mass: float
@@ -94,7 +96,13 @@ class RigidObject:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "mass", positive(self.mass, f"{self.name} mass"))
-        object.__setattr__(self, "inertia", as_spd(self.inertia, 3, f"{self.name} inertia", allow_psd=True))
+        what = f"{self.name} inertia"
+        inertia = as_spd(self.inertia, 3, what, allow_psd=self.planar)
+        if self.planar and not inertia[2, 2] > 1e-14 * max(1.0, float(np.max(np.abs(inertia)))):
+            raise NotSPDError(
+                f"{what} of a planar body needs I_zz > 0 (its only rotational inertia), got {inertia[2, 2]}"
+            )
+        object.__setattr__(self, "inertia", inertia)
         if not self.name or SEP in self.name:
             raise ParameterError(f"object name must be non-empty and contain no {SEP!r}, got {self.name!r}")
 

@@ -77,11 +77,11 @@ def _study_address(text: str) -> str:
 
 def _study_loads(args: argparse.Namespace) -> int:
     """Run a load-distribution study (``--grid`` or the standard sweeps), write the table and the figures."""
-    from pathlib import Path
-
     from formulations.errors import QPHybridError
     from qphybrid.studies import STANDARD_STUDIES, Study, grid_study, load_study, run
     from qphybrid.studies.figures import first_limit_payloads, make_figures
+    from sim.options import check_address
+    from sim.runlog import check_out_dir
 
     parser: argparse.ArgumentParser = args.parser
     if args.samples is not None and not args.grid:
@@ -90,6 +90,19 @@ def _study_loads(args: argparse.Namespace) -> int:
         parser.error("give --grid or --sweep, not both")
     if args.address is not None and args.executor != "dask":
         parser.error(f"--address is for --executor dask, got --executor {args.executor}")
+    for option, value, low in (
+        ("--samples", args.samples, 1),
+        ("--workers", args.workers, 1),
+        ("--seed", args.seed, 0),
+    ):
+        if value is not None and value < low:
+            parser.error(f"{option} must be an integer >= {low}, got {value}")
+    try:
+        out = check_out_dir(args.out, "--out")
+        if args.address is not None:
+            check_address(args.address)
+    except QPHybridError as exc:
+        parser.error(str(exc))
     study: Study | dict[str, Study]
     try:
         if args.grid:
@@ -106,8 +119,6 @@ def _study_loads(args: argparse.Namespace) -> int:
         table = run(study, executor=args.executor, workers=args.workers, address=args.address, progress=args.progress)
     except QPHybridError as exc:
         parser.error(str(exc))
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     path = out / f"loads.{args.format}"
     if args.format == "csv":
         table.to_csv(path, index=False)

@@ -112,7 +112,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike
 
-from formulations._checks import as_matrix, as_vector, positive
+from formulations._checks import as_matrix, as_vector, count, positive, real_array
 from formulations.assembly import Assembly
 from formulations.errors import NonFiniteError, ParameterError, ShapeError, UnknownNameError
 from sim.constraints import ConstraintRows, ConstraintSet
@@ -479,10 +479,7 @@ class Plant:
         if type(tau) is np.ndarray and tau.shape == (n,) and tau.dtype == np.float64:
             arr = tau
         else:
-            try:
-                arr = np.asarray(tau, dtype=float)
-            except (TypeError, ValueError) as exc:
-                raise ShapeError(f"tau must be a numeric vector of shape ({n},), got {tau!r}") from exc
+            arr = real_array(tau, "tau", f"vector of shape ({n},)")
             if arr.shape != (n,):
                 raise ShapeError(
                     f"tau must have shape ({n},) (one torque per actuated joint of {len(self.assembly.arms)} "
@@ -702,9 +699,11 @@ class Plant:
 
     # ------------------------------------------------------------------ conveniences
     def run(self, tau: ArrayLike, steps: int) -> PlantState:
-        """Advance ``steps`` steps with a constant torque ``tau``; returns the final state."""
-        for _ in range(int(steps)):
-            self.step(tau)
+        """Advance ``steps`` (a non-negative integer) steps with a constant torque ``tau``; returns the final state."""
+        n = count(steps, "steps")
+        tau_arr = self._check_tau(tau)
+        for _ in range(n):
+            self.step(tau_arr)
         return self.state
 
 

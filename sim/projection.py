@@ -54,7 +54,12 @@ def project_position(
             break
         if iters >= max_iter or not math.isfinite(err):
             index = int(np.argmax(np.abs(phi))) if math.isfinite(err) else first_bad(phi)
-            raise kkt.guard.fail("Phi", index, f"the projection did not converge: |Phi|_inf = {err:.3e}")
+            raise kkt.guard.fail(
+                "Phi",
+                index,
+                f"the projection onto the constraints did not reach |Phi|_inf <= {tol:.1e} in {iters} Gauss-Newton "
+                f"iterations (it stopped at {err:.3e})",
+            )
         Y, cs = kkt.schur(E.c, E.J)
         q = pin.integrate(kkt.model, q, -dtrsv(E.c, Y @ kkt.schur_solve(cs, phi), 1, 0, 1, 1))  # L^-T: lower, trans
         kkt.evaluate_position(E, q, with_phi=True)

@@ -79,7 +79,9 @@ from qphybrid.laws import (
 )
 from sim.disturbances import seed_polynomial, seed_quadratic
 from sim.errors import SimulationDivergedError
+from sim.options import StepLimit, check_duration, check_step, zoh_limit
 from sim.plant import Plant
+from sim.runlog import ScenarioError, check_out_dir
 
 __all__ = [
     "Reproduction",
@@ -92,6 +94,7 @@ __all__ = [
     "reproduce_part1",
     "seed_runs",
     "simulate",
+    "step_limit",
     "window_start",
 ]
 
@@ -340,6 +343,23 @@ def fast_mode_rate(k: float = float(SEED["k_u"])) -> dict[str, float]:
     lam0 = lam(0.0)
     lam_min = min(lam(x) for x in np.linspace(-math.pi, math.pi, 721))
     return {"lambda_min_M_at_q0": lam0, "rate_at_q0": k / lam0, "lambda_min_M": lam_min, "rate_max": k / lam_min}
+
+
+def step_limit() -> StepLimit:
+    """The largest ``dt`` the reproduction accepts: the fast error mode ``k_u / lambda_min(M)`` (worst ``q2``,
+    :func:`fast_mode_rate`) under the zero-order hold, ``dt <= 1.5 / rate`` (:func:`sim.options.zoh_limit`).
+
+    At the seed's 0.005 s this rate gives ``rate * dt`` of about 5.8 and every run diverges.
+    """
+    rate = fast_mode_rate()
+    return zoh_limit(
+        rate["rate_max"],
+        f"the Part I laws: their fast error mode k_u / lambda_min(M) = {SEED['k_u']:g} / {rate['lambda_min_M']:.4g}",
+    )
+
+
+#: The fewest steps of a reproduction: its metrics window ``[duration / 3, duration]`` must hold two samples.
+MIN_STEPS = 2
 
 
 def metrics(run: RunResult, t0: float) -> dict[str, Any]:
@@ -628,20 +648,16 @@ def reproduce_part1(
     Writes into ``out_dir`` (created): one PNG per law run (Figs 3-34),
     ``pd.png`` (37-40), ``law4_bounds.png`` (35-36), ``law3_chattering.png``,
     ``rms_errors.png``, ``part1_metrics.json`` and ``part1_summary.md``.
-    Raises :class:`OSError` if ``out_dir`` cannot be written.
+    Raises :class:`~sim.runlog.ScenarioError` (before any work) if ``dt`` is not in ``(0, step_limit()]``,
+    ``duration`` is not finite or shorter than :data:`MIN_STEPS` steps, or ``out_dir`` cannot be written.
     """
     import matplotlib
 
     matplotlib.use("Agg")
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    probe = out / ".write_test"
-    probe.write_text("")
-    probe.unlink()
-    dt = float(dt)
+    dt = check_step(dt, [step_limit()], option="dt")
+    check_duration(duration, dt, min_steps=MIN_STEPS, option="duration")
     duration = float(duration)
-    if not (dt > 0 and duration > 0 and math.isfinite(dt) and math.isfinite(duration)):
-        raise ValueError(f"dt and duration must be finite and > 0, got dt={dt}, duration={duration}")
+    out = check_out_dir(out_dir)
     t0 = window_start(duration)
 
     seed_step = seed_step_attempt(duration, progress)
@@ -978,36 +994,25 @@ def _table(rep: Reproduction) -> str:
     return "\n".join(rows)
 
 
+def _fail(message: str, code: int = 2) -> int:
+    print(f"qphybrid reproduce part1: error: {message}", file=sys.stderr)
+    return code
+
+
 def _run_cli(args: argparse.Namespace) -> int:
     out = Path(args.out)
     try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = out / ".write_test"
-        probe.write_text("")
-        probe.unlink()
-    except OSError as exc:
-        print(
-            f"qphybrid reproduce part1: error: cannot write to --out {str(out)!r}: {exc.strerror or exc}",
-            file=sys.stderr,
-        )
-        return 2
-    if not (args.dt > 0 and args.duration > 0):
-        print(
-            f"qphybrid reproduce part1: error: --dt and --duration must be > 0, got {args.dt}, {args.duration}",
-            file=sys.stderr,
-        )
-        return 2
+        dt = check_step(args.dt, [step_limit()])
+        check_duration(args.duration, dt, min_steps=MIN_STEPS)
+        check_out_dir(out, "--out")
+    except ScenarioError as exc:
+        return _fail(str(exc))
     try:
-        rep = reproduce_part1(out, dt=args.dt, duration=args.duration, progress=not args.no_progress)
+        rep = reproduce_part1(out, dt=dt, duration=args.duration, progress=not args.no_progress)
     except SimulationDivergedError as exc:
-        print(f"qphybrid reproduce part1: error: {exc}", file=sys.stderr)
-        return 1
+        return _fail(str(exc), 1)
     except OSError as exc:
-        print(
-            f"qphybrid reproduce part1: error: cannot write to --out {str(out)!r}: {exc.strerror or exc}",
-            file=sys.stderr,
-        )
-        return 2
+        return _fail(f"cannot write to --out {str(out)!r}: {exc.strerror or exc}")
     s = rep.seed_step
     print(
         f"seed step dt = {s['dt']} s: {s['n_diverged']}/{s['n_runs']} runs diverged "

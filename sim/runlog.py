@@ -29,8 +29,8 @@ def validate_name(kind: str, value: str, valid: Sequence[str]) -> str:
     return value
 
 
-def check_out_dir(out_dir: str | os.PathLike[str]) -> Path:
-    """Create ``out_dir`` and check it is writable, else :class:`ScenarioError` saying so."""
+def check_out_dir(out_dir: str | os.PathLike[str], what: str = "output directory") -> Path:
+    """Create ``out_dir`` and check it is writable, else :class:`ScenarioError` saying so (``what`` names it)."""
     path = Path(out_dir)
     try:
         path.mkdir(parents=True, exist_ok=True)
@@ -38,7 +38,7 @@ def check_out_dir(out_dir: str | os.PathLike[str]) -> Path:
         probe.write_text("")
         probe.unlink()
     except OSError as exc:
-        raise ScenarioError(f"cannot write to output directory {str(path)!r}: {exc.strerror or exc}") from exc
+        raise ScenarioError(f"cannot write to {what} {str(path)!r}: {exc.strerror or exc}") from exc
     return path
 
 

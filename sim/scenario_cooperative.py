@@ -25,9 +25,10 @@ from typing import Any
 
 import numpy as np
 
+from sim.options import StepLimit, check_duration, check_step, sliding_limit, tracking_limit
 from sim.runlog import Array, check_out_dir, closed_loop, figure_setup, print_table, rms, save_npz, validate_name
 
-__all__ = ["COOP", "COOPERATIVE_LAWS", "LOAD_SHARING", "run_cooperative"]
+__all__ = ["COOP", "COOPERATIVE_LAWS", "LOAD_SHARING", "run_cooperative", "step_limits"]
 
 #: The Part III laws of the scenario.
 COOPERATIVE_LAWS: tuple[str, ...] = ("computed_torque", "robust_adaptive")
@@ -89,6 +90,32 @@ def _build(law: str, solver: str, load_sharing: str) -> tuple[Any, Any, Array, i
         ctl = CooperativeRobustAdaptive(nominal, traj, **common, **COOP["robust_adaptive"])
     ctrl = HybridController(nominal, ctl, solver=solver, load_sharing=load_sharing, torque_limits=COOP["tau_limit"])
     return ctrl, true, q0, ndof
+
+
+def step_limits(law: str) -> dict[str, StepLimit]:
+    """The largest step each law run for ``law`` (one of :data:`COOPERATIVE_LAWS` or ``"all"``) accepts.
+
+    - ``computed_torque``: the object's tangent error mode ``s^2 + k_v s + k_p`` (eqs 41, 43), its fastest root;
+    - ``robust_adaptive``: the sliding variable decays at ``k / lambda_min(E_t^T M_c E_t)`` (eqs 45-47,
+      ``M_c`` of eq 40 for the true 6-DoF scene at the start).
+
+    Each rate gives ``dt <= 1.5 / rate`` (:func:`sim.options.zoh_limit`).
+    """
+    from formulations.cooperative import CooperativeConstraintSpace
+    from sim.scenes import two_arms_box_on_table, two_arms_box_q
+
+    laws = COOPERATIVE_LAWS if law == "all" else (validate_name("law", law, (*COOPERATIVE_LAWS, "all")),)
+    out: dict[str, StepLimit] = {}
+    for name in laws:
+        gains = COOP[name]
+        if name == "computed_torque":
+            out[name] = tracking_limit(name, gains["k_p"], gains["k_v"])
+            continue
+        true = two_arms_box_on_table(6, mass=COOP["mass"])
+        q0 = two_arms_box_q(true)
+        t = CooperativeConstraintSpace(true).terms(true.create_data(), q0, np.zeros(true.nv))
+        out[name] = sliding_limit(name, gains["k"], t.E_t.T @ t.M_c @ t.E_t, "M_c, tangent")
+    return out
 
 
 class _Recorder:
@@ -222,8 +249,9 @@ def run_cooperative(
     laws = COOPERATIVE_LAWS if law == "all" else (validate_name("law", law, (*COOPERATIVE_LAWS, "all")),)
     validate_name("load-sharing metric", load_sharing, LOAD_SHARING)
     validate_name("solver", solver, available_solvers())
+    dt = check_step(dt, step_limits(law).values(), option="dt")
+    steps = check_duration(duration, dt, option="duration")
     out = check_out_dir(out_dir)
-    steps = round(duration / dt)
     print(
         f"cooperative scenario: {COOP['mass']:g} kg box slides {COOP['stroke']} m on the table from "
         f"t = {COOP['t_start']} s in {COOP['t_move']} s, lambda_d = {COOP['lambda_d']} N, squeeze "

@@ -25,9 +25,10 @@ import numpy as np
 from formulations.arms import planar_two_link
 from formulations.assembly import Arm, Assembly, Contact
 from formulations.surfaces import wall_x
+from sim.options import StepLimit, check_duration, check_step, sliding_limit, tracking_limit
 from sim.runlog import Array, check_out_dir, closed_loop, figure_setup, print_table, rms, save_npz, validate_name
 
-__all__ = ["WALL", "WALL_LAWS", "run_wall"]
+__all__ = ["WALL", "WALL_LAWS", "run_wall", "step_limits"]
 
 #: The Part II laws of the wall scenario.
 WALL_LAWS: tuple[str, ...] = ("computed_torque", "robust_adaptive", "impedance")
@@ -82,6 +83,47 @@ def _build(law: str, solver: str) -> tuple[Any, Any, Any, np.ndarray]:
         ctl = AdaptiveHybridImpedance(nominal, traj, f_d=lam, theta_bar=WALL["theta_bar"], **WALL["impedance"])
         q0 = wall_q(a + lam / k_e, WALL["y_start"])  # start pressed with the desired force
     return HybridController(nominal, ctl, solver=solver, torque_limits=WALL["tau_limit"]), true, ctl, q0
+
+
+def step_limits(law: str) -> dict[str, StepLimit]:
+    """The largest step each law run for ``law`` (one of :data:`WALL_LAWS` or ``"all"``) accepts.
+
+    - ``computed_torque``: the tangent error mode ``s^2 + k_v s + k_p`` (eq 32), its fastest root;
+    - ``robust_adaptive``, ``impedance``: the sliding variable ``x_ws`` decays at
+      ``k / lambda_min(E_t^T M_w E_t)`` (eqs 38-41, 55-57; ``M_w`` of the true arm at the start);
+    - ``impedance`` also on the plant's side: ``dt`` within ``Plant.safety`` (one half) of RK4's limit on
+      the elastic wall's mode, where the plant would warn (:meth:`sim.plant.Plant.check_step_size`).
+
+    Each closed-loop rate gives ``dt <= 1.5 / rate`` (:func:`sim.options.zoh_limit`).
+    """
+    from formulations.constraint_space import SingleArmConstraintSpace
+    from sim.plant import Plant
+    from sim.scenes import wall_q
+
+    laws = WALL_LAWS if law == "all" else (validate_name("law", law, ("all", *WALL_LAWS)),)
+    q0 = wall_q(WALL["a"], WALL["y_start"])
+    out: dict[str, StepLimit] = {}
+    for name in laws:
+        gains = WALL[name]
+        if name == "computed_torque":
+            out[name] = tracking_limit(name, gains["k_p"], gains["k_v"])
+            continue
+        true = _wall_assembly(WALL["theta_true"])
+        t = SingleArmConstraintSpace(true).terms(true.create_data(), q0, np.zeros(true.nv))
+        limit = sliding_limit(name, gains["k"], t.E_t.T @ t.M_w @ t.E_t, "M_w, tangent")
+        if name == "impedance":
+            elastic = _wall_assembly(WALL["theta_true"], stiffness=WALL["k_e"], damping=WALL["d_e"])
+            q_e = wall_q(WALL["a"] + WALL["lambda_d"] / WALL["k_e"], WALL["y_start"])
+            plant = Plant(elastic, 1e-3, check_stability=False, q0=q_e)
+            mode = plant.check_step_size(warn=False)
+            if mode is not None and plant.safety * mode.dt_max < limit.dt_max:
+                limit = StepLimit(
+                    plant.safety * mode.dt_max,
+                    f"law {name!r}: the plant's RK4 on the elastic wall ({mode.omega:.4g} rad/s) is stable for dt < "
+                    f"{mode.dt_max:.3g} s and the plant asks for half that, {plant.safety * mode.dt_max:.3g} s",
+                )
+        out[name] = limit
+    return out
 
 
 def _summary(name: str, H: dict[str, Array], tau_max: Array, wall_time: float) -> dict[str, str]:
@@ -163,8 +205,9 @@ def run_wall(
 
     laws = WALL_LAWS if law == "all" else (validate_name("law", law, ("all", *WALL_LAWS)),)
     validate_name("solver", solver, available_solvers())
+    dt = check_step(dt, step_limits(law).values(), option="dt")
+    steps = check_duration(duration, dt, option="duration")
     out = check_out_dir(out_dir)
-    steps = round(duration / dt)
     print(
         f"wall scenario: x = {WALL['a']} m, y_d(t) = {WALL['y0']} + {WALL['amplitude']} cos({WALL['omega']} t) m, "
         f"start y = {WALL['y_start']} m, lambda_d = {WALL['lambda_d']} N, elastic wall k_e = {WALL['k_e']:g} N/m "

@@ -9,15 +9,22 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from sim.options import check_duration, check_step
 from sim.runlog import fail
 from sim.scenario_cooperative import COOPERATIVE_LAWS, LOAD_SHARING, run_cooperative
+from sim.scenario_cooperative import step_limits as cooperative_step_limits
 from sim.scenario_wall import WALL_LAWS, run_wall
+from sim.scenario_wall import step_limits as wall_step_limits
 
-__all__ = ["register", "run_cooperative", "run_wall"]
+__all__ = ["DURATIONS", "register", "run_cooperative", "run_wall"]
+
+#: The default simulated time [s] of each scenario (that of :func:`run_wall` and :func:`run_cooperative`).
+DURATIONS: dict[str, float] = {"wall": 3.0, "cooperative": 2.0}
 
 
 def _run(args: argparse.Namespace) -> int:
-    """Validate the names and the output directory, then run the scenario; 2 with one line on bad input."""
+    """Validate the names, the step (the law's limit), the duration and the output directory, then run the
+    scenario; 2 with one line on bad input."""
     from formulations.errors import QPHybridError
     from qphybrid.solvers import available_solvers
     from sim.runlog import ScenarioError, check_out_dir, validate_name
@@ -30,15 +37,15 @@ def _run(args: argparse.Namespace) -> int:
             validate_name("law", args.law, (*COOPERATIVE_LAWS, "all"))
         validate_name("solver", args.solver, available_solvers())
         validate_name("load-sharing metric", args.load_sharing, LOAD_SHARING)
-        if not (args.dt > 0.0) or (args.duration is not None and not (args.duration > 0.0)):
-            raise ScenarioError(f"--dt and --duration must be positive, got {args.dt} and {args.duration}")
+        limits = (wall_step_limits if scenario == "wall" else cooperative_step_limits)(args.law)
+        dt = check_step(args.dt, limits.values())
+        duration = args.duration if args.duration is not None else DURATIONS[scenario]
+        check_duration(duration, dt)
         out = args.out if args.out is not None else f"out/{scenario}"
-        check_out_dir(out)
+        check_out_dir(out, "--out")
     except ScenarioError as exc:
         return fail(str(exc))
-    kw: dict[str, Any] = dict(law=args.law, solver=args.solver, dt=args.dt, progress=args.progress)
-    if args.duration is not None:
-        kw["duration"] = args.duration
+    kw: dict[str, Any] = dict(law=args.law, solver=args.solver, dt=dt, duration=duration, progress=args.progress)
     try:
         if scenario == "wall":
             if args.load_sharing != "inertia":
@@ -61,11 +68,16 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     run = subparsers.add_parser("run", help="closed-loop scenarios of the seed: wall (Part II), cooperative (Part III)")
     scenarios = run.add_subparsers(dest="scenario", required=True, metavar="{wall,cooperative}")
     specs = {
-        "wall": ("Part II, Fig. 6: the two-link tip traces the wall x = a", "all", 3.0, ("all", *WALL_LAWS)),
+        "wall": (
+            "Part II, Fig. 6: the two-link tip traces the wall x = a",
+            "all",
+            DURATIONS["wall"],
+            ("all", *WALL_LAWS),
+        ),
         "cooperative": (
             "Part III: two arms slide a box on a table under torque limits",
             "computed_torque",
-            2.0,
+            DURATIONS["cooperative"],
             (*COOPERATIVE_LAWS, "all"),
         ),
     }
@@ -79,7 +91,9 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
             metavar="METRIC",
             help=f"grasp-wrench metric: {', '.join(LOAD_SHARING)} (default inertia)",
         )
-        p.add_argument("--dt", type=float, default=1e-3, help="control and plant step [s] (default 0.001)")
+        p.add_argument(
+            "--dt", type=float, default=1e-3, help="control and plant step [s] (default 0.001; each law has a limit)"
+        )
         p.add_argument("--duration", type=float, default=None, help=f"simulated time [s] (default {duration})")
         p.add_argument("--out", default=None, help=f"output directory (default out/{name})")
         p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")

@@ -120,8 +120,13 @@ def test_bad_input_raises_typed_errors_naming_the_value():
         Assembly([Arm(arm, "a")], RigidObject(1.0, np.eye(3)), [Grasp("ghost")])
     with pytest.raises(ParameterError, match="grasps need an object"):
         Assembly([Arm(arm, "a")], None, [Grasp("a")])
-    with pytest.raises(NotSPDError, match="object inertia must be positive semi-definite"):
+    with pytest.raises(NotSPDError, match="object inertia must be positive definite"):
         RigidObject(1.0, np.diag([1.0, -1.0, 1.0]))
+    with pytest.raises(NotSPDError, match=r"object inertia must be positive definite; its smallest eigenvalue is 0"):
+        RigidObject(2.0, np.zeros((3, 3)))  # a point mass: the object's mass matrix would be singular
+    with pytest.raises(NotSPDError, match=r"planar body needs I_zz > 0 .*got 0\.0"):
+        RigidObject(2.0, np.diag([0.1, 0.1, 0.0]), planar=True)
+    assert RigidObject(2.0, np.diag([0.0, 0.0, 0.02]), planar=True).inertia[2, 2] == 0.02  # only I_zz matters
     with pytest.raises(NotSPDError, match="object inertia must be symmetric"):
         RigidObject(1.0, np.array([[1.0, 0.5, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]))
     with pytest.raises(ParameterError, match=r"object mass must be > 0, got -2\.0"):

@@ -91,4 +91,4 @@ def test_unwritable_out_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[st
     blocker.write_text("not a directory")
     assert run_cli(["run", "wall", "--out", str(blocker / "sub")]) == 2
     err = capsys.readouterr().err
-    assert "cannot write to output directory" in err and err.count("\n") == 1
+    assert "cannot write to --out" in err and err.count("\n") == 1

@@ -417,7 +417,7 @@ def test_bad_points_raise_typed_errors() -> None:
             surface.value([1.0, 2.0])
         with pytest.raises(ShapeError, match=r"point p must have shape \(3,\), got shape \(3, 1\)"):
             surface.evaluate(np.zeros((3, 1)))
-        with pytest.raises(ShapeError, match="point p must be a numeric vector"):
+        with pytest.raises(ShapeError, match="point p must be a real numeric vector, got strings"):
             surface.normal(["a", "b", "c"])
         with pytest.raises(NonFiniteError, match=r"point p contains NaN or inf at indices \[1\]"):
             surface.evaluate([0.0, float("nan"), 0.0])

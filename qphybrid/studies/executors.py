@@ -15,10 +15,17 @@ from typing import Any
 
 from tqdm.auto import tqdm
 
-from formulations.errors import ParameterError, UnknownNameError
+from formulations._checks import count
+from formulations.errors import ParameterError, QPHybridError, UnknownNameError
 
 Kernel = Callable[[dict[str, Any]], dict[str, Any]]
 EXECUTORS = ("serial", "local", "dask")
+#: Seconds to wait for a Dask scheduler at a given address.
+CONNECT_TIMEOUT = 10.0
+
+
+class ClusterUnreachableError(QPHybridError, ConnectionError):
+    """The Dask scheduler at the given address did not answer within :data:`CONNECT_TIMEOUT`."""
 
 
 def _run_chunk(kernel: Kernel, chunk: Sequence[tuple[int, dict[str, Any]]]) -> list[tuple[int, dict[str, Any]]]:
@@ -33,7 +40,7 @@ def _chunks(points: Sequence[dict[str, Any]], size: int) -> Iterator[list[tuple[
 
 def _chunk_size(n_points: int, n_workers: int, chunk_size: int | None) -> int:
     if chunk_size is not None:
-        if chunk_size <= 0:
+        if count(chunk_size, "chunk_size") == 0:
             raise ParameterError(f"chunk_size must be > 0, got {chunk_size}")
         return chunk_size
     return max(1, min(500, n_points // (8 * max(1, n_workers)) or 1))
@@ -59,7 +66,7 @@ def evaluate(
     """
     if executor not in EXECUTORS:
         raise UnknownNameError("executor", executor, EXECUTORS)
-    if workers is not None and workers <= 0:
+    if workers is not None and count(workers, "workers") == 0:
         raise ParameterError(f"workers must be > 0, got {workers}")
     n_workers = workers or os.cpu_count() or 1
     rows: list[dict[str, Any] | None] = [None] * len(points)
@@ -110,7 +117,13 @@ def _evaluate_dask(
         )
         client = Client(cluster)
     else:
-        client = Client(address)
+        try:
+            client = Client(address, timeout=f"{CONNECT_TIMEOUT}s")
+        except (OSError, TimeoutError) as exc:
+            raise ClusterUnreachableError(
+                f"cannot reach the Dask scheduler at {address!r} within {CONNECT_TIMEOUT:g} s ({exc}); "
+                "start one with 'dask scheduler' on that host, or leave out the address for a local cluster"
+            ) from exc
     try:
         futures = [client.submit(_run_chunk, kernel, chunk, pure=False) for chunk in _chunks(points, size)]
         for future in dask_completed(futures):
