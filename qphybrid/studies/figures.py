@@ -13,14 +13,17 @@ Each takes the table of :func:`qphybrid.studies.run`.  With a ``"sweep"``
 column (the standard sweeps run together) each figure uses its own sweep
 (``"payload"``, ``"asymmetry"``, ``"weakened"``); otherwise it uses the rows it
 can.  Inputs other than the x axis and the metric that vary within those rows
-become separate, labelled lines.  :func:`make_figures` writes every figure the
-table supports and says why it skipped the others.
+become separate, labelled lines; a random sample's inputs are binned or pooled
+first, and its series drawn as medians with quantile bands
+(:mod:`qphybrid.studies.grouping`), so every figure has the same size and at
+most a dozen series for any number of points.  :func:`make_figures` writes
+every figure the table supports and says why it skipped the others.
 """
 
 from __future__ import annotations
 
 import textwrap
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -36,9 +39,9 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
 from formulations.errors import ParameterError
-from qphybrid.studies.loads import PARAMETERS, STUDY_METRICS
+from qphybrid.studies.grouping import QUANTILES, SWEEP, Grouping, Series, band, fmt, group, order
+from qphybrid.studies.loads import PARAMETERS
 
-SWEEP = "sweep"
 #: One colour per metric, the same in every figure.
 COLORS = {"pinv": "#1f77b4", "inertia": "#2ca02c", "torque": "#d95f02"}
 LABELS = {
@@ -46,8 +49,6 @@ LABELS = {
     "inertia": '"inertia" (Erhart-Hirche)',
     "torque": '"torque" (|tau|/tau_max)',
 }
-_INPUTS = tuple(PARAMETERS)
-_MAX_LINES = 12
 DPI = 150
 
 
@@ -73,50 +74,13 @@ def _rows(table: pd.DataFrame, sweeps: Sequence[str]) -> pd.DataFrame:
     return ok
 
 
-def _varying(df: pd.DataFrame, exclude: Sequence[str]) -> list[str]:
-    """Input columns (and the sweep) that take more than one value in ``df``, other than ``exclude``."""
-    names = [SWEEP, *_INPUTS]
-    return [c for c in names if c in df and c not in exclude and df[c].nunique(dropna=False) > 1]
-
-
-def _fmt(name: str, value: Any) -> str:
-    """A short, readable ``name=value`` (plain words for the common study inputs)."""
-    if name == SWEEP:
-        return f"{value} sweep"
-    if name == "asymmetry":
-        return "CoM at the grasp centre" if value == 0 else f"CoM {100 * value:g} cm off centre"
-    if name in ("left_effort", "right_effort"):
-        return f"{name.split('_')[0]} arm at {value:.0%} strength"
-    unit = PARAMETERS[name].unit if name in PARAMETERS else ""
-    text = f"{value:g}" if isinstance(value, float) else str(value)
-    return f"{name}={text}{' ' + unit if unit else ''}"
-
-
-class _Series(NamedTuple):
-    metric: str
-    extra: str
-    rows: pd.DataFrame
-
-
-def _series(df: pd.DataFrame, x: str) -> Iterator[_Series]:
-    """One series per metric and combination of the other varying inputs, sorted by ``x``."""
-    others = _varying(df, exclude=(x, "metric"))
-    keys = ["metric", *others]
-    # the sweep's name says less than the inputs it fixes: label by those when there are any
-    shown = [n for n in others if n != SWEEP] or others
-    for key, rows in df.groupby(keys, sort=False, dropna=False):
-        values = dict(zip(keys, key if isinstance(key, tuple) else (key,), strict=True))
-        extra = ", ".join(_fmt(n, values[n]) for n in shown)
-        yield _Series(str(values["metric"]), extra, rows.sort_values(x))
-
-
 def _need(df: pd.DataFrame, column: str, figure: str) -> None:
     if column not in df or df[column].nunique() < 2:
         n = 0 if column not in df else df[column].nunique()
         raise FigureDataError(f"{figure} needs at least 2 values of {column!r}; the table has {n}")
 
 
-def _label(s: _Series) -> str:
+def _label(s: Series) -> str:
     base = LABELS.get(s.metric, s.metric)
     return f"{base}, {s.extra}" if s.extra else base
 
@@ -134,28 +98,46 @@ def _save(fig: Figure, path: str | Path) -> Path:
     return out
 
 
-def _order(metric: str) -> int:
-    return STUDY_METRICS.index(metric) if metric in STUDY_METRICS else len(STUDY_METRICS)
-
-
-def _sorted_series(df: pd.DataFrame, x: str) -> list[_Series]:
-    return sorted(_series(df, x), key=lambda s: (_order(s.metric), s.extra))
-
-
 _DASHES = ("-", "--", ":", "-.")
 
 
-def _linestyles(series: Sequence[_Series]) -> dict[str, str]:
+def _linestyles(series: Sequence[Series]) -> dict[str, str]:
     """A line style per condition (the colour is the metric's)."""
     extras = list(dict.fromkeys(s.extra for s in series))
     return {e: _DASHES[k % len(_DASHES)] for k, e in enumerate(extras)}
 
 
+def _draw(ax: Axes, s: Series, x: str, y: str, x_scale: float = 1.0, **style: Any) -> Line2D:
+    """``y`` against ``x`` (times ``x_scale``): a line through the rows, or for an aggregated series the
+    median per ``x`` bin with its 10-90 % band (:func:`qphybrid.studies.grouping.band`)."""
+    if not s.aggregated:
+        (line,) = ax.plot(x_scale * s.rows[x], s.rows[y], **style)
+        return line
+    xs, median, low, high = band(s.rows, x, y)
+    xs = x_scale * xs
+    style.pop("marker", None)
+    (line,) = ax.plot(xs, median, **style)
+    ax.fill_between(xs, low, high, color=line.get_color(), alpha=0.15, lw=0)
+    return line
+
+
+def _pooled_note(grouping: Grouping) -> str:
+    """A caption clause for aggregated series: what the bands span."""
+    if not any(s.aggregated for s in grouping.series):
+        return ""
+    pooled = f", pooled over {', '.join(grouping.pooled)}" if grouping.pooled else ""
+    return f"; bands: {100 * QUANTILES[0]:g}-{100 * QUANTILES[1]:g} % of the rows{pooled}, lines: medians"
+
+
 # --------------------------------------------------------------------------- first limit
 
 
-def _first_limit(rows: pd.DataFrame) -> tuple[float, float, str]:
-    """(payload on the grid where a limit first binds, the extrapolated crossing of util 1, the binding joints)."""
+def _first_limit(rows: pd.DataFrame, aggregated: bool = False) -> tuple[float, float, str]:
+    """(payload on the grid where a limit first binds, the extrapolated crossing of util 1, the binding joints).
+
+    For an ``aggregated`` series (a cloud of rows) both are the lowest payload at which a limit binds
+    in any row: the neighbours of a cloud's row are other conditions, not a trend to extend.
+    """
     rows = rows.sort_values("payload")
     hit = np.flatnonzero((rows["n_binding"].to_numpy() > 0) | ~rows["feasible"].to_numpy(dtype=bool))
     if hit.size == 0:
@@ -164,8 +146,8 @@ def _first_limit(rows: pd.DataFrame) -> tuple[float, float, str]:
     p = rows["payload"].to_numpy(dtype=float)
     u = rows["util_max"].to_numpy(dtype=float)
     joints = str(rows["binding"].iloc[k])
-    if k == 0:
-        return float(p[0]), float(p[0]), joints
+    if k == 0 or aggregated:
+        return float(p[k]), float(p[k]), joints
     est = float(p[k])
     if k >= 2 and u[k - 1] > u[k - 2]:
         # below the first limit the static torques are affine in the payload: extend that line to util = 1
@@ -181,7 +163,11 @@ def first_limit_payloads(table: pd.DataFrame) -> pd.DataFrame:
     sweep's name), ``first_limit_grid`` (the first payload of the grid where a
     limit binds or the demand is infeasible), ``first_limit`` (kg: the affine
     trend of the largest utilization below it, extended to 1), ``binding`` (the
-    joints at that grid point).  NaN where no limit binds in the range.
+    joints at that grid point), ``pooled`` (``True`` where the condition is a bin
+    or pools other inputs: both payloads are then the lowest one at which a limit
+    binds in any of its rows).  NaN where no limit binds in the range.  One row per
+    series of :func:`qphybrid.studies.grouping.group`, so at most 3 metrics times
+    :data:`~qphybrid.studies.grouping.MAX_CONDITIONS` rows for any table.
 
     Raises:
         FigureDataError: fewer than 2 payloads.
@@ -189,10 +175,17 @@ def first_limit_payloads(table: pd.DataFrame) -> pd.DataFrame:
     df = _rows(table, ("payload", "weakened"))
     _need(df, "payload", "the first-limit payload")
     out = []
-    for s in _sorted_series(df, "payload"):
-        grid, est, joints = _first_limit(s.rows)
+    for s in group(df, "payload").series:
+        grid, est, joints = _first_limit(s.rows, s.aggregated)
         out.append(
-            {"metric": s.metric, "condition": s.extra, "first_limit_grid": grid, "first_limit": est, "binding": joints}
+            {
+                "metric": s.metric,
+                "condition": s.extra,
+                "first_limit_grid": grid,
+                "first_limit": est,
+                "binding": joints,
+                "pooled": s.aggregated,
+            }
         )
     return pd.DataFrame(out)
 
@@ -208,35 +201,29 @@ def utilization_figure(table: pd.DataFrame, path: str | Path) -> Path:
     """
     df = _rows(table, ("payload",))
     _need(df, "payload", "the utilization figure")
-    series = _sorted_series(df, "payload")
-    scatter = len(series) > _MAX_LINES
+    grouping = group(df, "payload")
+    series = grouping.series
     ls = _linestyles(series)
     fig, (ax_u, ax_s) = plt.subplots(1, 2, figsize=(11.5, 4.6), constrained_layout=True)
+    marked = 0
     for s in series:
-        color = COLORS.get(s.metric)
-        p, u = s.rows["payload"], s.rows["util_max"]
-        if scatter:
-            ax_u.scatter(p, u, s=6, alpha=0.4, color=color)
-            ax_s.scatter(p, s.rows["left_share"], s=6, alpha=0.4, color=color)
-            continue
-        (line,) = ax_u.plot(p, u, lw=1.8, color=color, ls=ls[s.extra], label=_label(s))
-        ax_s.plot(p, s.rows["left_share"], lw=1.8, color=line.get_color(), ls=ls[s.extra], label=_label(s))
-        _, est, _ = _first_limit(s.rows)
+        style: dict[str, Any] = {"lw": 1.8, "color": COLORS.get(s.metric), "ls": ls[s.extra], "label": _label(s)}
+        line = _draw(ax_u, s, "payload", "util_max", **style)
+        _draw(ax_s, s, "payload", "left_share", **style)
+        _, est, _ = _first_limit(s.rows, s.aggregated)
         if np.isfinite(est):
             ax_u.plot([est], [1.0], "o", ms=7, mfc="white", mec=line.get_color(), mew=2, zorder=5)
             ax_u.annotate(
                 f"{est:.1f} kg",
                 (est, 1.0),
-                xytext=(0, 6 + 11 * _order(s.metric)),
+                xytext=(0, 6 + 11 * marked),
                 textcoords="offset points",
                 ha="center",
                 va="bottom",
                 fontsize=8,
                 color=line.get_color(),
             )
-    if scatter:
-        for m in sorted(df["metric"].unique(), key=_order):
-            ax_u.scatter([], [], color=COLORS.get(m), label=LABELS.get(m, m))
+            marked += 1
     ax_u.axhline(1.0, color="0.3", ls="--", lw=1)
     ax_u.text(ax_u.get_xlim()[0], 1.01, " torque limit", va="bottom", fontsize=8, color="0.3")
     ax_u.set(
@@ -252,7 +239,9 @@ def utilization_figure(table: pd.DataFrame, path: str | Path) -> Path:
     for ax in (ax_u, ax_s):
         _style(ax)
     ax_u.legend(fontsize=8, loc="lower right")
-    fig.suptitle(f"Static hold against payload: {_context(df, ('payload', 'metric'))}", fontsize=11)
+    fig.suptitle(
+        f"Static hold against payload: {_context(df, ('payload', 'metric'))}{_pooled_note(grouping)}", fontsize=11
+    )
     return _save(fig, path)
 
 
@@ -264,12 +253,12 @@ def internal_stress_figure(table: pd.DataFrame, path: str | Path) -> Path:
     """
     df = _rows(table, ("asymmetry",))
     _need(df, "asymmetry", "the internal-stress figure")
-    series = _sorted_series(df, "asymmetry")
+    grouping = group(df, "asymmetry")
+    series = grouping.series
     ls = _linestyles(series)
     fig, axes = plt.subplots(1, 3, figsize=(14.5, 4.4), constrained_layout=True)
     ax_f, ax_m, ax_s = axes
     for s in series:
-        e_cm = 100.0 * s.rows["asymmetry"]
         style = {
             "color": COLORS.get(s.metric),
             "ls": ls[s.extra],
@@ -278,9 +267,8 @@ def internal_stress_figure(table: pd.DataFrame, path: str | Path) -> Path:
             "marker": ".",
             "ms": 5,
         }
-        ax_f.plot(e_cm, s.rows["internal_inertia_force"], **style)
-        ax_m.plot(e_cm, s.rows["internal_inertia_moment"], **style)
-        ax_s.plot(e_cm, s.rows["left_share"], **style)
+        for ax, y in ((ax_f, "internal_inertia_force"), (ax_m, "internal_inertia_moment"), (ax_s, "left_share")):
+            _draw(ax, s, "asymmetry", y, x_scale=100.0, **style)
     ax_f.set(ylabel="internal force (N)", title="(a) internal force, Erhart-Hirche definition")
     ax_m.set(ylabel="internal moment (N m)", title="(b) internal moment, Erhart-Hirche definition")
     ax_s.axhline(0.5, color="0.3", ls=":", lw=1)
@@ -291,7 +279,9 @@ def internal_stress_figure(table: pd.DataFrame, path: str | Path) -> Path:
     handles, labels = ax_f.get_legend_handles_labels()
     fig.legend(handles, labels, loc="outside lower center", ncols=min(len(labels), 4), fontsize=8.5, frameon=False)
     fig.suptitle(
-        f"Internal stress as the grasp becomes asymmetric: {_context(df, ('asymmetry', 'metric'))}", fontsize=11
+        f"Internal stress as the grasp becomes asymmetric: {_context(df, ('asymmetry', 'metric'))}"
+        f"{_pooled_note(grouping)}",
+        fontsize=11,
     )
     return _save(fig, path)
 
@@ -306,7 +296,7 @@ def first_limit_figure(table: pd.DataFrame, path: str | Path) -> Path:
     if not np.isfinite(limits["first_limit"]).any():
         raise FigureDataError("the first-limit figure needs a payload range in which some limit binds; none does")
     conditions = list(dict.fromkeys(limits["condition"]))
-    metrics = sorted(dict.fromkeys(limits["metric"]), key=_order)
+    metrics = sorted(dict.fromkeys(limits["metric"]), key=order)
     fig, ax = plt.subplots(figsize=(max(6.5, 2.3 * len(conditions) + 3), 4.6), constrained_layout=True)
     width = 0.8 / len(metrics)
     x = np.arange(len(conditions))
@@ -354,12 +344,13 @@ def weakened_arm_figure(table: pd.DataFrame, path: str | Path, metrics: Sequence
             f"the weakened-arm figure needs rows of metrics {list(metrics)} where left_effort != right_effort"
         )
     _need(df, "payload", "the weakened-arm figure")
-    series = _sorted_series(df, "payload")
+    grouping = group(df, "payload")
+    series = grouping.series
     fig, (ax_u, ax_s) = plt.subplots(1, 2, figsize=(12, 5.0), constrained_layout=True)
     arms_label: dict[str, str] = {}
     for s in series:
         r = s.rows
-        eff = {a: float(r[f"{a}_effort"].iloc[0]) for a in ("left", "right")}
+        eff = {a: float(r[f"{a}_effort"].median()) for a in ("left", "right")}
         weak = "right" if eff["right"] < eff["left"] else "left"
         strong = "left" if weak == "right" else "right"
         arms_label = {
@@ -367,17 +358,17 @@ def weakened_arm_figure(table: pd.DataFrame, path: str | Path, metrics: Sequence
             "weak": f"weak arm ({weak}, {eff[weak]:.0%})",
         }
         color = COLORS.get(s.metric)
-        ax_u.plot(r["payload"], r[f"{strong}_util_max"], color=color, lw=2.0)
-        ax_u.plot(r["payload"], r[f"{weak}_util_max"], color=color, lw=2.0, ls="--")
-        ax_s.plot(r["payload"], r[f"{strong}_share"], color=color, lw=2.0)
-        _, est, joints = _first_limit(r)
+        _draw(ax_u, s, "payload", f"{strong}_util_max", color=color, lw=2.0)
+        _draw(ax_u, s, "payload", f"{weak}_util_max", color=color, lw=2.0, ls="--")
+        _draw(ax_s, s, "payload", f"{strong}_share", color=color, lw=2.0)
+        _, est, joints = _first_limit(r, s.aggregated)
         if np.isfinite(est):
             first = joints.split("/")[0] if joints else weak
             ax_u.plot([est], [1.0], "o", ms=7, mfc="white", mec=color, mew=2, zorder=5)
             ax_u.annotate(
                 f"{est:.1f} kg: {first} ({'weak' if first == weak else 'strong'}) arm",
                 (est, 1.0),
-                xytext=(-6, 8 + 13 * _order(s.metric)),
+                xytext=(-6, 8 + 13 * order(s.metric)),
                 textcoords="offset points",
                 ha="right",
                 fontsize=8.5,
@@ -406,7 +397,7 @@ def weakened_arm_figure(table: pd.DataFrame, path: str | Path, metrics: Sequence
         Line2D([], [], color="0.2", lw=2.0, ls="--", label=arms_label.get("weak", "weak arm")),
     ]
     fig.legend(handles=handles, loc="outside lower center", ncols=len(handles), fontsize=8.5, frameon=False)
-    fig.suptitle(f"One arm weakened: {_context(df, ('payload', 'metric'))}", fontsize=11)
+    fig.suptitle(f"One arm weakened: {_context(df, ('payload', 'metric'))}{_pooled_note(grouping)}", fontsize=11)
     return _save(fig, path)
 
 
@@ -420,7 +411,7 @@ def _context(df: pd.DataFrame, exclude: Sequence[str]) -> str:
         if name == "ndof":
             parts.append(f"two {value}-DoF arms")
         elif value != PARAMETERS[name].default or name in ("solver",):
-            parts.append(_fmt(name, value))
+            parts.append(fmt(name, value))
     return ", ".join(parts) or "two arms holding a box"
 
 
