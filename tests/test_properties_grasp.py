@@ -29,6 +29,9 @@ def grasps(draw: st.DrawFn, planar: bool | None = None) -> tuple[np.ndarray, lis
     r = draw(arrays(np.float64, (v, dim), elements=coords))
     kinds = draw(st.lists(st.sampled_from(["weld", "point"]), min_size=v, max_size=v))
     assume("weld" in kinds)
+    gaps = [np.linalg.norm(r[i] - r[j]) for i in range(v) for j in range(i)]
+    # grasps 5 cm apart at least, and not all at the CoM (the virtual inertia's length scale is |r|)
+    assume(min(gaps) > 0.05 and float(np.mean(np.sum(r * r, axis=1))) > 1e-2)
     return r, kinds
 
 
