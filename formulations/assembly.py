@@ -148,11 +148,20 @@ class Contact:
 
     ``frame`` is an assembly frame name: ``"object"`` (the default) for the
     object of Part III, or ``"<arm>/tool"`` for the single arm of Part II.
+
+    A rigid surface is bilateral by default: ``phi(p) = 0`` holds whatever the
+    sign of its force, the seed's model (Part II eq 9b, Part III eq 16), so it
+    can pull.  ``unilateral=True`` makes it a one-sided contact, ``phi(p) >= 0``
+    with a normal force ``lambda >= 0`` that only pushes: the simulated plant
+    releases it when its force would be negative and restores it at touchdown.
+    An elastic surface (Part II eq 18) only pushes already, so it takes no
+    ``unilateral`` flag.
     """
 
     surface: Surface
     frame: str = "object"
     point: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+    unilateral: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.surface, Surface):
@@ -160,6 +169,14 @@ class Contact:
                 f"Contact needs a formulations.surfaces.Surface (e.g. Plane), got {type(self.surface).__name__}"
             )
         object.__setattr__(self, "point", as_vector(self.point, 3, f"contact point on {self.frame!r}"))
+        if not isinstance(self.unilateral, bool | np.bool_):
+            raise ParameterError(f"Contact unilateral must be True or False, got {self.unilateral!r}")
+        if self.unilateral and self.surface.is_elastic:
+            raise ParameterError(
+                f"surface {self.surface.name!r} is elastic (stiffness={self.surface.stiffness}): its force "
+                "only pushes already (Part II eq 18); unilateral=True is for rigid surfaces"
+            )
+        object.__setattr__(self, "unilateral", bool(self.unilateral))
 
 
 class ConstraintBlock(NamedTuple):

@@ -50,6 +50,7 @@ from formulations.constraint_kernel import ConstraintKernel
 from sim.contacts import ElasticContacts
 from sim.disturbances import Disturbance
 from sim.numerics import NONE, NONE2, FloatArray, Guard
+from sim.unilateral import UnilateralContacts
 
 #: Relative regularization of the Schur complement J M^-1 J^T (times its mean diagonal).
 SCHUR_REGULARIZATION = 1e-10
@@ -113,6 +114,7 @@ class KKT:
         damping: FloatArray | None,
         kp2: float,
         kd2: float,
+        unilateral: UnilateralContacts | None = None,
     ) -> None:
         self.model, self.data = model, data
         self.constraints, self.contacts, self.guard = constraints, contacts, guard
@@ -121,6 +123,8 @@ class KKT:
         self.act, self.arm_q = act, arm_q
         self.disturbance, self.damping = disturbance, damping
         self.kp2, self.kd2 = kp2, kd2
+        #: the unilateral surface rows; the released ones are masked out of every evaluation (sim.unilateral)
+        self.unilateral = unilateral if unilateral is not None else UnilateralContacts.none()
         self.kin = bool(self.nc or contacts)
         self.eps = 0.0
         self.epsI = np.zeros((self.nc, self.nc))
@@ -221,6 +225,18 @@ class KKT:
             E.drift += self.kp2 * E.phi
         if self.kd2:
             E.drift += self.kd2 * (E.J @ v)
+        if self.unilateral.released.size:
+            self.unilateral.mask(E.J, E.drift, E.phi)
+
+    def residual(self, phi: FloatArray) -> None:
+        """``Phi(q)`` into ``phi`` (kinematics current), zero on the released unilateral rows."""
+        self.constraints.residual(phi)
+        if self.unilateral.released.size:
+            self.unilateral.mask(None, None, phi)
+
+    def residual_within(self, tol: float) -> bool:
+        """The kernel's cheap certificate of ``|Phi|_inf <= tol`` (False, i.e. undecided, while a row is released)."""
+        return not self.unilateral.released.size and self.constraints.residual_within(tol)
 
     def evaluate_position(self, E: Evaluation, q: FloatArray, *, with_phi: bool = False) -> None:
         """The position-dependent terms at ``q`` into ``E``: the factor of ``M`` and ``J_c`` (and ``Phi`` with
@@ -233,6 +249,8 @@ class KKT:
             E.rows.fill_J()
             if with_phi:
                 self.constraints.residual(E.phi)
+            if self.unilateral.released.size:
+                self.unilateral.mask(E.J, None, E.phi)
 
     def evaluate_velocity(self, E: Evaluation, q: FloatArray, v: FloatArray) -> None:
         """Complete :meth:`evaluate_position` (at the same ``q``, ``Phi`` in ``E.phi`` if Baumgarte ``kp > 0``):
@@ -253,6 +271,8 @@ class KKT:
             E.drift += self.kp2 * E.phi
         if self.kd2:
             E.drift += self.kd2 * (E.J @ v)
+        if self.unilateral.released.size:
+            self.unilateral.mask(None, E.drift, None)
 
     def solve(
         self, E: Evaluation, t: float, q: FloatArray, v: FloatArray, tau_full: FloatArray, out: FloatArray

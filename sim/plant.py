@@ -26,8 +26,9 @@ dynamics (Part II eqs 9a-b; Part III eq 35 for several arms on one object)
 The parts live in their own modules: :mod:`formulations.constraint_kernel`
 (the stacked ``J_c``, ``J_c' qd`` and ``Phi``, the one kernel the controller
 shares), :mod:`sim.contacts` (elastic contacts and
-their events), :mod:`sim.kkt` (the KKT solve), :mod:`sim.integrators` (RK4 on
-the manifold, semi-implicit Euler), :mod:`sim.projection` (the manifold
+their events), :mod:`sim.unilateral` (one-sided rigid contacts: the active set, lift-off
+when a force would pull, touchdown with an inelastic impact), :mod:`sim.kkt` (the KKT
+solve), :mod:`sim.integrators` (RK4 on the manifold, semi-implicit Euler), :mod:`sim.projection` (the manifold
 projection) and :mod:`sim.stability` (fastest modes, the step-size warning);
 this module holds :class:`Plant`, which puts them together.
 
@@ -125,6 +126,7 @@ from sim.kkt import KKT, SCHUR_REGULARIZATION, Evaluation
 from sim.numerics import FloatArray, Guard, UnstableError, as_slice, finite_vec
 from sim.projection import project_position, project_velocity
 from sim.stability import Mode, estimate_modes, stable_step, warn_step_size
+from sim.unilateral import UnilateralContacts
 
 #: Default Baumgarte gains (kp, kd) [1/s] when the plant does not project (see :class:`Plant`).
 BAUMGARTE_WITHOUT_PROJECTION = (10.0, 10.0)
@@ -233,6 +235,10 @@ class Plant:
         self._rigid = self._constraints.rigid
         self._contacts = ElasticContacts(assembly, model, self._data)
         self._elastic = self._contacts.contacts
+        self._unilateral = UnilateralContacts(assembly)
+        self._gaps = np.zeros(self._nc)  # Phi at the current state (read on the released unilateral rows)
+        self._phi_end = np.zeros(self._nc)
+        self._qdd_scratch = np.zeros(self.nv)
         self._project_steps = self.projection and self._nc > 0
         self._wrench_size = 3 if assembly.planar else 6
 
@@ -253,6 +259,7 @@ class Plant:
             damping=damping_arr,
             kp2=kp * kp,
             kd2=2.0 * kd,
+            unilateral=self._unilateral,
         )
 
         self._tau_full = np.zeros(self.nv)
@@ -346,7 +353,10 @@ class Plant:
         projects instead: ``q`` with :meth:`Assembly.project` (Gauss-Newton with a
         line search), then ``v`` with the ``M``-weighted projection.  A state
         within ``tol`` is polished onto the manifold to ``projection_tol`` by
-        the per-step projection (a move of at most about ``tol``).  With
+        the per-step projection (a move of at most about ``tol``).  A unilateral
+        contact above its surface (gap > ``tol``) or leaving it starts released, one
+        on it starts active, one below it by more than ``tol`` is refused
+        (``project=True`` closes every contact, unilateral ones too).  With
         ``check_stability`` the step size is checked (see :meth:`check_step_size`).
         """
         q_arr = as_vector(q, self.nq, "q").copy()
@@ -374,6 +384,18 @@ class Plant:
             if project:
                 q_arr = self.assembly.project(q_arr, tol=self.projection_tol)
             rows = self._constraints.at(q_arr, v_arr, with_drift=False)
+            if self._unilateral:
+                self._gaps = rows.residual.copy()
+                deep = self._unilateral.reset(rows.residual, rows.J @ v_arr, tol)
+                if deep:
+                    raise OffManifoldError(
+                        f"the unilateral contact(s) {deep} penetrate their surface: gap "
+                        f"{[round(float(g), 12) for g in rows.residual[self._unilateral.rows]]} m, tolerance {tol:g}; "
+                        "start on or above the surface",
+                        position_error=float(np.max(np.abs(rows.residual))),
+                        velocity_error=math.inf,
+                    )
+                self._unilateral.mask(rows.J, None, rows.residual)
             pos_err = float(np.max(np.abs(rows.residual)))
             vel_err = float(np.max(np.abs(rows.J @ v_arr)))
             if not project and (pos_err > tol or vel_err > tol):
@@ -429,6 +451,7 @@ class Plant:
         if not self._nc:
             return 0.0, 0.0
         rows = self._constraints.at(q_arr, v_arr, with_drift=False)
+        self._unilateral.mask(rows.J, None, rows.residual)  # a released contact is no constraint
         return float(np.max(np.abs(rows.residual))), float(np.max(np.abs(rows.J @ v_arr)))
 
     # ------------------------------------------------------------------ dynamics
@@ -496,7 +519,8 @@ class Plant:
         """Advance one step ``dt`` with ``tau`` held constant (zero-order hold), then project onto the manifold.
 
         Updates :attr:`state`, the constraint forces (:attr:`last_grasp_wrenches`,
-        :attr:`last_surface_forces`) and the contact events.  Raises
+        :attr:`last_surface_forces`) and the contact events (:attr:`last_events`: elastic contacts
+        made or lost, unilateral lift-offs and touchdowns, :mod:`sim.unilateral`).  Raises
         :class:`SimulationDivergedError` if anything becomes NaN or inf.
         """
         state = self.state
@@ -505,18 +529,59 @@ class Plant:
         tau_full[self._act] = tau_arr
         t, T0 = state.t, self._T0
         assert T0 is not None  # set with the state
-        q, v, lam, T1 = self._run_checked(self._advance, (t, state.q, state.v, T0, tau_full), t, ("q", "v"))
+        events: list[ContactEvent] = []
+        a1 = None
+        if self._unilateral and self._unilateral.active.any():  # the unilateral contacts' active set, first stage
+            a1, events = self._lift_off(T0, state, tau_full)
+        q, v, lam, T1 = self._run_checked(self._advance, (t, state.q, state.v, T0, tau_full, a1), t, ("q", "v"))
         self._lam = lam
         self._forces_time = t
         self._steps += 1
         t_new = self._t0 + self._steps * self.dt
+        if self._unilateral.released.size:
+            q, v, touched = self._touchdown(T1, q, v, t, t_new)
+            events += touched
         self._T0 = T1
-        self.last_events = []
         if self._elastic:
             self._elastic_f = T0.f
-            self.last_events = self._contacts.events(t, t_new, T0.pen, T1.pen)
-            self.events.extend(self.last_events)
+            events += self._contacts.events(t, t_new, T0.pen, T1.pen)
+        self.last_events = events
+        self.events.extend(events)
         self._set_state(t_new, q, v)
+
+    def _lift_off(
+        self, T0: Evaluation, state: PlantState, tau_full: FloatArray
+    ) -> tuple[FloatArray, list[ContactEvent]]:
+        """Release the unilateral contacts whose force at the step's start would pull (:mod:`sim.unilateral`).
+
+        Returns the first stage's acceleration, solved with the final active set, and the lift-off events.
+        """
+        t, q, v = state.t, state.q, state.v
+        kkt = self._kkt
+        scratch = self._rk4.first_stage if self.method == "rk4" else self._qdd_scratch
+
+        def solve() -> FloatArray:
+            self._run_checked(kkt.solve, (T0, t, q, v, tau_full, scratch), t, ("qdd",))
+            return T0.lam
+
+        def remask() -> None:
+            self._unilateral.mask(T0.J, T0.drift, T0.phi)
+
+        t_before = self._forces_time if math.isfinite(self._forces_time) else t
+        return scratch, self._unilateral.lift_off(solve, remask, self._lam, t_before, t)
+
+    def _touchdown(
+        self, T1: Evaluation, q: FloatArray, v: FloatArray, t: float, t_new: float
+    ) -> tuple[FloatArray, FloatArray, list[ContactEvent]]:
+        """Restore the released contacts that reached their surface during the step, with an inelastic impact."""
+        phi = self._phi_end
+        self._constraints.residual(phi)  # the kinematics in data are at the end state (after _evaluate)
+        events = self._unilateral.touchdown(self._gaps, phi, t, t_new)
+        if events:  # project q onto the restored rows and v by the M-weighted (impulse) projection
+            v, q = self._run_checked(self._evaluate, (T1, q, v, True), t, ("v", "q"))
+            self._constraints.residual(phi)
+        self._gaps[:] = phi
+        return q, v, events
 
     def _run_checked(self, fun: Any, args: tuple[Any, ...], t: float, names: tuple[str, ...]) -> Any:
         """Run ``fun(*args)`` on the fast path; on a non-finite result re-run it with checks and raise a named error.
@@ -565,22 +630,31 @@ class Plant:
         return out  # the fast path failed but the checked one did not: keep its result
 
     def _advance(
-        self, t: float, q0: FloatArray, v0: FloatArray, T0: Evaluation, tau_full: FloatArray
+        self,
+        t: float,
+        q0: FloatArray,
+        v0: FloatArray,
+        T0: Evaluation,
+        tau_full: FloatArray,
+        a1: FloatArray | None = None,
     ) -> tuple[FloatArray, FloatArray, FloatArray, Evaluation]:
         """One step from ``(t, q0, v0)``; ``T0`` holds the torque-independent terms at the start (cached).
 
-        The terms at the end (after the projection) go into the other
-        evaluation buffers and are returned; ``T0`` is left intact, so that a
-        checked re-run (see :meth:`_run_checked`) repeats the step exactly.
+        ``a1``: the first stage's acceleration if already solved with ``T0`` (its multipliers in
+        ``T0.lam``), as :meth:`_lift_off` leaves it.  The terms at the end (after the projection) go
+        into the other evaluation buffers and are returned; ``T0`` is left intact, so that a checked
+        re-run (see :meth:`_run_checked`) repeats the step exactly.
         """
         kkt, dt = self._kkt, self.dt
         if self.method == "rk4":
             rk4 = self._rk4
-            a1 = kkt.solve(T0, t, q0, v0, tau_full, rk4.first_stage)
+            if a1 is None:
+                a1 = kkt.solve(T0, t, q0, v0, tau_full, rk4.first_stage)
             lam1 = T0.lam.copy()
             q, v = rk4.step(dt, t, q0, v0, a1, kkt.accel, tau_full)
         else:
-            a1 = kkt.solve(T0, t, q0, v0, tau_full, np.empty(self.nv))
+            if a1 is None:
+                a1 = kkt.solve(T0, t, q0, v0, tau_full, np.empty(self.nv))
             lam1 = T0.lam.copy()
             q, v = semi_implicit_euler_step(self._model, dt, q0, v0, a1)
         T1 = self._spare()

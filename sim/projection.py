@@ -43,9 +43,9 @@ def project_position(
     """
     phi = E.phi
     if not have_phi:
-        if kkt.constraints.residual_within(tol):
+        if kkt.residual_within(tol):
             return q
-        kkt.constraints.residual(phi)
+        kkt.residual(phi)
     tol2 = tol * tol
     iters = 0
     while float(phi @ phi) > tol2:  # |Phi|_2 <= tol implies |Phi|_inf <= tol; else check exactly

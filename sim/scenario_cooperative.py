@@ -5,6 +5,11 @@ box's bottom centre slides along a rest-to-rest quintic on the table while the a
 with ``lambda_d`` and squeeze it with ``squeeze`` newtons (the internal wrench ``F_int_d``: equal and
 opposite forces along the grasp line), under torque limits that bind while the box accelerates.
 
+The plant's table is rigid and unilateral (:mod:`sim.unilateral`): it pushes and never pulls, so a
+controller that pulled the box up would lift it off (a lift-off event, counted in the results).
+While the arms press, the run equals one on the seed's bilateral table (Part III eq 16).  The
+controllers model the table as the seed does, a bilateral constraint.
+
 - ``computed_torque`` (default): 7-DoF arms, :class:`~qphybrid.laws.CooperativeAccelerationLaw`
   (eq 41 at the acceleration level, eqs 43-44) through :class:`~qphybrid.HybridController`: a hard
   object tangent task, the hard table force, the internal wrench ``S f_cl*``, the load-sharing metric
@@ -68,7 +73,7 @@ def _build(law: str, solver: str, load_sharing: str) -> tuple[Any, Any, Array, i
     from sim.scenes import two_arms_box_on_table, two_arms_box_q
 
     ndof = 7 if law == "computed_torque" else 6
-    true = two_arms_box_on_table(ndof, mass=COOP["mass"])
+    true = two_arms_box_on_table(ndof, mass=COOP["mass"], unilateral=True)  # the table only pushes
     q0 = two_arms_box_q(true)
     x_t0, R0 = _box_start(true, q0)
     traj = PolynomialTrajectory.rest_to_rest(
@@ -123,8 +128,10 @@ class _Recorder:
     def __init__(self) -> None:
         self.table: list[float] = []
         self.squeeze: list[float] = []
+        self.lift_offs = 0
 
     def __call__(self, plant: Any) -> None:
+        self.lift_offs += sum(e.kind == "loss" for e in plant.last_events)
         w = plant.last_grasp_wrenches
         self.table.append(float(plant.last_surface_forces["contact0"]))
         self.squeeze.append(0.5 * float(w["right"][1] - w["left"][1]))
@@ -146,6 +153,7 @@ def _summary(name: str, H: dict[str, Array], rec: _Recorder, wall_time: float, n
         "max util": f"{util.max():.2f}",
         "limit steps": f"{int(bound.sum())}",
         "soft steps": f"{int((H['mode'] == 'soft').sum())}",
+        "lift-offs": f"{rec.lift_offs}",
         "solve/step [us]": f"{1e6 * np.mean(H['step_time']):.0f}",
         "wall [s]": f"{wall_time:.1f}",
     }
@@ -255,7 +263,7 @@ def run_cooperative(
         f"cooperative scenario: {COOP['mass']:g} kg box slides {COOP['stroke']} m on the table from "
         f"t = {COOP['t_start']} s in {COOP['t_move']} s, lambda_d = {COOP['lambda_d']} N, squeeze "
         f"{COOP['squeeze']} N, |tau| <= {COOP['tau_limit']} N m, load sharing {load_sharing!r}, dt = {dt} s, "
-        f"{duration} s, solver {solver}"
+        f"{duration} s, solver {solver}; the table is rigid and unilateral (it pushes, never pulls)"
     )
     for name in laws:
         print(

@@ -11,6 +11,10 @@ desired normal force, under each Part II law, realized by :class:`~qphybrid.Hybr
 - ``impedance``: :class:`~qphybrid.laws.AdaptiveHybridImpedance` (eqs 53-59) on an elastic wall
   ``f = k_e x_f`` (eq 18) with the same model mismatch.
 
+The rigid wall is bilateral, the seed's model (eq 9b: ``phi(p) = 0`` whatever the sign of the force,
+so the wall could pull the tip); the laws press with ``lambda_d > 0`` and never ask it to.  A
+one-sided wall is ``Contact(..., unilateral=True)`` (:mod:`sim.unilateral`).
+
 The seed gives no numbers; :data:`WALL` holds the ones chosen (printed by each run).
 """
 
@@ -209,7 +213,8 @@ def run_wall(
     steps = check_duration(duration, dt, option="duration")
     out = check_out_dir(out_dir)
     print(
-        f"wall scenario: x = {WALL['a']} m, y_d(t) = {WALL['y0']} + {WALL['amplitude']} cos({WALL['omega']} t) m, "
+        f"wall scenario: rigid bilateral wall (seed eq 9b) x = {WALL['a']} m, "
+        f"y_d(t) = {WALL['y0']} + {WALL['amplitude']} cos({WALL['omega']} t) m, "
         f"start y = {WALL['y_start']} m, lambda_d = {WALL['lambda_d']} N, elastic wall k_e = {WALL['k_e']:g} N/m "
         f"(d_e = {WALL['d_e']} N s/m, impedance law), |tau| <= {WALL['tau_limit']} N m; "
         f"true Theta = {WALL['theta_true']}, nominal {WALL['theta_nominal']} (adaptive laws); "

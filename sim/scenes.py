@@ -50,15 +50,20 @@ def two_arms_box_q(assembly: Assembly) -> np.ndarray:
     return assembly.project(q0, weights=weights)
 
 
-def two_arms_box_on_table(ndof: int = 7, *, mass: float = 2.0) -> Assembly:
-    """:func:`two_arms_box` with the box's bottom centre held on a table (the plane through it)."""
+def two_arms_box_on_table(ndof: int = 7, *, mass: float = 2.0, unilateral: bool = False) -> Assembly:
+    """:func:`two_arms_box` with the box's bottom centre held on a table (the plane through it).
+
+    The table is rigid and bilateral (the seed's Part III eq 16: it can pull), or with
+    ``unilateral=True`` one-sided: it only pushes, and the box lifts off when pulled up.
+    """
     probe = two_arms_box(ndof, mass=mass)
     data = probe.create_data()
     q = two_arms_box_q(probe)
     pin.framesForwardKinematics(probe.model, data, q)
     height = float(data.oMf[probe.object_frame].translation[2]) - 0.1
     table = Plane([0.0, 0.0, 1.0], height, name="table")
-    return two_arms_box(ndof, [Contact(table, "object", np.array([0.0, 0.0, -0.1]))], mass=mass)
+    contact = Contact(table, "object", np.array([0.0, 0.0, -0.1]), unilateral=unilateral)
+    return two_arms_box(ndof, [contact], mass=mass)
 
 
 def three_arms_object() -> Assembly:
