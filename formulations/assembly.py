@@ -29,7 +29,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
-from formulations._checks import as_spd, as_vector, positive
+from formulations._checks import as_spd, as_vector, positive, real_array
 from formulations.arms import TOOL_FRAME
 from formulations.errors import ConstraintViolationError, NotSPDError, ParameterError, ShapeError, UnknownNameError
 from formulations.surfaces import Surface
@@ -44,7 +44,7 @@ def _as_se3(value: pin.SE3 | ArrayLike | None, name: str) -> pin.SE3:
         return pin.SE3.Identity()
     if isinstance(value, pin.SE3):
         return pin.SE3(value)
-    arr = np.asarray(value, dtype=float)
+    arr = real_array(value, name, "4x4 matrix or 3-vector")
     if arr.shape == (3,):
         return pin.SE3(np.eye(3), arr)
     if arr.shape == (4, 4):
@@ -564,7 +564,7 @@ class Assembly:
         if self.n_constraints == 0:
             return v.copy()
         J = constraint_jacobian(self, self.create_data(), q)
-        Winv = np.eye(self.nv) if metric is None else np.linalg.inv(np.asarray(metric, dtype=float))
+        Winv = np.eye(self.nv) if metric is None else np.linalg.inv(as_spd(metric, self.nv, "metric"))
         A = J @ Winv @ J.T + 1e-14 * np.eye(J.shape[0])
         return np.asarray(v - Winv @ J.T @ np.linalg.solve(A, J @ v))
 

@@ -33,7 +33,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import LinAlgError, cho_factor, cho_solve
 
-from formulations._checks import as_matrix, as_spd, as_vector, positive
+from formulations._checks import as_matrix, as_spd, as_vector, finite, positive, real_array
 from formulations.errors import NonFiniteError, ParameterError, ShapeError, SingularGraspError, UnknownNameError
 
 Array = NDArray[np.float64]
@@ -49,10 +49,7 @@ GRAVITY_2D: Final[tuple[float, float]] = (0.0, -9.81)
 
 def _as_offsets(offsets: ArrayLike) -> Array:
     """Offsets as a finite ``(v, 3)`` or ``(v, 2)`` float array (a single 1-D offset is one grasp)."""
-    try:
-        arr = np.asarray(offsets, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ShapeError(f"offsets must be a numeric (v, 3) or (v, 2) array, got {offsets!r}") from exc
+    arr = real_array(offsets, "offsets", "(v, 3) or (v, 2) array")
     if arr.ndim == 1 and arr.shape[0] in (2, 3):
         arr = arr[None, :]
     if arr.ndim != 2 or arr.shape[1] not in (2, 3) or arr.shape[0] < 1:
@@ -390,7 +387,7 @@ def virtual_inertia(
     r = _as_offsets(offsets)
     v, dim = r.shape
     ks = _as_kinds(kinds, v)
-    m_arr = np.asarray(masses, dtype=float)
+    m_arr = real_array(masses, "masses")
     if m_arr.ndim == 0:
         m_arr = np.full(v, float(m_arr))
     m = as_vector(m_arr, v, "masses")
@@ -442,13 +439,7 @@ def _as_scalar(x: ArrayLike, name: str) -> float:
     """A finite float from a scalar (ShapeError for arrays, NonFiniteError for NaN/inf)."""
     if not _is_scalar(x):
         raise ShapeError(f"planar {name} must be a scalar, got shape {np.shape(x)}")
-    try:
-        val = float(np.asarray(x, dtype=float))
-    except (TypeError, ValueError) as exc:
-        raise ShapeError(f"{name} must be a number, got {x!r}") from exc
-    if not np.isfinite(val):
-        raise NonFiniteError(f"{name} must be finite, got {val}")
-    return val
+    return finite(x, name)  # type: ignore[arg-type]
 
 
 def _check_rotation(R: ArrayLike, dim: int) -> Array:

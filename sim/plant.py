@@ -283,7 +283,7 @@ class Plant:
     def _check_damping(self, damping: float | ArrayLike | None) -> FloatArray | None:
         if damping is None:
             return None
-        arr = np.asarray(damping, dtype=float)
+        arr = real_array(damping, "damping")
         if arr.ndim == 0:
             arr = np.full(self.n_actuated, float(arr))
         d = as_vector(arr, self.n_actuated, "damping (one value per actuated joint)")
@@ -750,7 +750,7 @@ class Plant:
         )
 
     def _gain(self, value: ArrayLike, name: str) -> FloatArray:
-        arr = np.asarray(value, dtype=float)
+        arr = real_array(value, name)
         n = self.n_actuated
         if arr.ndim == 1:
             arr = np.diag(as_vector(arr, n, name))

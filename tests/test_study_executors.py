@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from formulations.errors import ParameterError, UnknownNameError
+from formulations.errors import NonFiniteError, ParameterError, ShapeError, UnknownNameError
 from qphybrid.studies.executors import evaluate
 from qphybrid.studies.spec import Study, Uniform
 
@@ -54,5 +54,16 @@ def test_bad_studies_and_executors():
         Study({"x": Uniform(0.0, 1.0)})
     with pytest.raises(ParameterError, match="a random study needs samples > 0, got 0"):
         Study({"x": Uniform(0.0, 1.0)}, kind="random")
-    with pytest.raises(ParameterError, match="Uniform needs finite low <= high"):
+    with pytest.raises(ParameterError, match=r"Uniform needs low <= high, got low=2\.0, high=1\.0"):
         Uniform(2.0, 1.0)
+    with pytest.raises(NonFiniteError, match="Uniform high must be finite, got inf"):
+        Uniform(0.0, float("inf"))
+    with pytest.raises(ShapeError, match="Uniform low must be a real number, got 'a'"):
+        Uniform("a", 1.0)  # type: ignore[arg-type]
+    for bad in (2.5, -1, "3"):
+        with pytest.raises(ParameterError, match="samples must be a non-negative integer"):
+            Study({"x": Uniform(0.0, 1.0)}, kind="random", samples=bad)  # type: ignore[arg-type]
+        with pytest.raises(ParameterError, match="seed must be a non-negative integer"):
+            Study({"x": [1.0]}, seed=bad)  # type: ignore[arg-type]
+        with pytest.raises(ParameterError, match="workers must be a non-negative integer"):
+            evaluate(kernel, [{"x": 0.0, "c": 1}], workers=bad)  # type: ignore[arg-type]

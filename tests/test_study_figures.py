@@ -133,3 +133,11 @@ def test_a_two_point_table_still_draws_or_says_why(tmp_path):
         "first_limit",
         "weakened_arm",
     }
+
+
+def test_conditions_that_print_alike_keep_their_own_bars(tmp_path):
+    base = synthetic(400, metrics=("pinv",)).assign(right_effort=1.0)
+    table = pd.concat([base.assign(asymmetry=0.05), base.assign(asymmetry=0.05 + 1e-12)])
+    limits = first_limit_payloads(table)
+    assert list(limits["condition"]) == ["CoM 5 cm off centre", "CoM 5 cm off centre (2)"]
+    assert "first_limit" in make_figures(table, tmp_path).written

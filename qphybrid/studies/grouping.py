@@ -144,6 +144,11 @@ def group(df: pd.DataFrame, x: str) -> Grouping:
         spread = bool(pooled) or any(n in binned for n in keys) or bool(rows[x].duplicated().any())
         out.append(Series(str(values["metric"]), extra, rows.sort_values(x), spread))
     out.sort(key=lambda s: _sort_key(s, keys))
+    seen: dict[tuple[str, str], int] = {}
+    for i, s in enumerate(out):  # values that print alike (beyond 6 digits) still get their own label
+        n = seen[s.metric, s.extra] = seen.get((s.metric, s.extra), 0) + 1
+        if n > 1:
+            out[i] = s._replace(extra=f"{s.extra} ({n})")
     return Grouping(out, pooled)
 
 

@@ -41,6 +41,7 @@ from typing import Any, Final, NamedTuple
 
 import numpy as np
 
+from formulations._checks import count
 from formulations.errors import ParameterError, QPHybridError, UnknownNameError
 from formulations.grasp import internal_force
 from qphybrid.distribution import distribute_load
@@ -306,7 +307,7 @@ def load_study(name: str = "payload", *, n: int | None = None, **fixed: Any) -> 
 
 
 def _linspace(low: float, high: float, n: int) -> list[float]:
-    if n < 2:
+    if count(n, "n") < 2:
         raise ParameterError(f"a sweep needs at least 2 values, got n={n}")
     return [round(float(v), 12) for v in np.linspace(low, high, n)]
 

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from formulations._checks import count, finite
 from formulations.errors import ParameterError, UnknownNameError
 
 
@@ -25,8 +26,9 @@ class Uniform:
     high: float
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.low) and np.isfinite(self.high)) or self.high < self.low:
-            raise ParameterError(f"Uniform needs finite low <= high, got low={self.low}, high={self.high}")
+        low, high = finite(self.low, "Uniform low"), finite(self.high, "Uniform high")
+        if high < low:
+            raise ParameterError(f"Uniform needs low <= high, got low={low}, high={high}")
 
 
 @dataclass(frozen=True)
@@ -66,7 +68,8 @@ class Study:
                     raise ParameterError(f"grid parameter {name!r} needs explicit values, not {values}")
             elif len(values) == 0:
                 raise ParameterError(f"parameter {name!r} has no values")
-        if self.kind == "random" and self.samples <= 0:
+        count(self.seed, "seed")
+        if self.kind == "random" and count(self.samples, "samples") == 0:
             raise ParameterError(f"a random study needs samples > 0, got {self.samples}")
 
     def __len__(self) -> int:
