@@ -196,7 +196,7 @@ def test_the_cooperative_scenario_on_its_unilateral_table_equals_the_seeds_bilat
 
     runs = {}
     for unilateral in (True, False):
-        ctrl, true, q0, _ = _build("computed_torque", "daqp", "inertia")
+        ctrl, true, q0, _, _ = _build("computed_torque", "daqp", "inertia")
         assert true.contacts[0].unilateral  # the scenario's table
         plant = Plant(true if unilateral else two_arms_box_on_table(7, mass=COOP["mass"]), DT, q0=q0)
         rec = _Recorder()
