@@ -81,7 +81,9 @@ def as_spd(value: ArrayLike, size: int, name: str, *, allow_psd: bool = False) -
 
 def finite(value: float, name: str) -> float:
     """Return ``value`` as a finite float (:class:`ShapeError` if not a number, :class:`NonFiniteError` if NaN/inf)."""
-    if isinstance(value, str | bytes | bool | np.bool_) or np.iscomplexobj(value):
+    if isinstance(value, str | bytes | bool | np.bool_):
+        raise ShapeError(f"{name} must be a number, got {value!r}")
+    if np.iscomplexobj(value):
         raise ShapeError(f"{name} must be a real number, got {value!r}")
     try:
         x = float(value)

@@ -43,9 +43,15 @@ def test_integers_and_floats_are_read_as_floats():
     assert real_array(x, "x") is x  # no copy on the fast path
 
 
-@pytest.mark.parametrize("value", ["1.5", b"1", True, np.bool_(False), 1j, complex(2.0, 0.0)])
-def test_finite_refuses_non_real_scalars(value):
-    with pytest.raises(ShapeError, match="must be a real number"):
+@pytest.mark.parametrize("value", ["1.5", b"1", True, np.bool_(False)])
+def test_finite_refuses_what_float_would_read_as_a_number(value):
+    with pytest.raises(ShapeError, match=r"dt must be a number, got"):
+        finite(value, "dt")
+
+
+@pytest.mark.parametrize("value", [1j, complex(2.0, 0.0), np.complex128(1.0)])
+def test_finite_refuses_complex_numbers(value):
+    with pytest.raises(ShapeError, match=r"dt must be a real number, got"):
         finite(value, "dt")
 
 

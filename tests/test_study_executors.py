@@ -58,7 +58,7 @@ def test_bad_studies_and_executors():
         Uniform(2.0, 1.0)
     with pytest.raises(NonFiniteError, match="Uniform high must be finite, got inf"):
         Uniform(0.0, float("inf"))
-    with pytest.raises(ShapeError, match="Uniform low must be a real number, got 'a'"):
+    with pytest.raises(ShapeError, match="Uniform low must be a number, got 'a'"):
         Uniform("a", 1.0)  # type: ignore[arg-type]
     for bad in (2.5, -1, "3"):
         with pytest.raises(ParameterError, match="samples must be a non-negative integer"):
