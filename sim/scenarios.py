@@ -48,8 +48,8 @@ def _run(args: argparse.Namespace) -> int:
         check_duration(duration, dt)
         out = args.out if args.out is not None else f"out/{scenario}"
         check_out_dir(out, "--out")
-    except ScenarioError as exc:
-        return fail(str(exc))
+    except QPHybridError as exc:  # a bad option, or a --robot that cannot be loaded
+        return fail(str(exc) if isinstance(exc, ScenarioError) else f"{type(exc).__name__}: {exc}")
     kw: dict[str, Any] = dict(law=args.law, solver=args.solver, dt=dt, duration=duration, progress=args.progress)
     try:
         if scenario == "wall":

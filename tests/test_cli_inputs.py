@@ -75,6 +75,7 @@ def _one_line_exit_2(argv: list[str], capsys) -> str:
         (["reproduce", "part1", "--duration", "inf"], "--duration must be a finite number, got inf"),
         (["reproduce", "part1", "--dt", "0.1"], "--dt 0.1 s is too large for the Part I laws"),
         (["reproduce", "part1", "--dt", "1"], "--dt 1 s is too large for the Part I laws"),
+        (["run", "cooperative", "--robot", "panda7", "--law", "robust_adaptive"], "needs 6-DoF arms"),
         (["study", "loads", "--seed", "-1"], "--seed must be an integer >= 0, got -1"),
         (["study", "loads", "--workers", "0"], "--workers must be an integer >= 1, got 0"),
         (["study", "loads", "--grid", "payload=1:2", "--samples", "0"], "--samples must be an integer >= 1"),

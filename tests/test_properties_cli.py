@@ -38,6 +38,8 @@ def command(draw: st.DrawFn) -> list[str]:
     options: dict[str, st.SearchStrategy[str]]
     if which.startswith("run"):
         options = {"--dt": numbers, "--duration": numbers, "--law": words, "--solver": words, "--load-sharing": words}
+        if which == "run cooperative":
+            options["--robot"] = st.one_of(words, st.sampled_from(["panda", "ur5", "panda7"]))
     elif which.startswith("reproduce"):
         options = {"--dt": numbers, "--duration": numbers}
     else:
