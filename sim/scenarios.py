@@ -50,7 +50,9 @@ def _run(args: argparse.Namespace) -> int:
         check_out_dir(out, "--out")
     except QPHybridError as exc:  # a bad option, or a --robot that cannot be loaded
         return fail(str(exc) if isinstance(exc, ScenarioError) else f"{type(exc).__name__}: {exc}")
-    kw: dict[str, Any] = dict(law=args.law, solver=args.solver, dt=dt, duration=duration, progress=args.progress)
+    kw: dict[str, Any] = dict(
+        law=args.law, solver=args.solver, dt=dt, duration=duration, progress=args.progress, html=args.html
+    )
     try:
         if scenario == "wall":
             if args.load_sharing != "inertia":
@@ -67,7 +69,7 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     """Add ``run`` with ``wall`` and ``cooperative`` (and their common options) to ``subparsers``.
 
     Options: ``--solver NAME`` (``available_solvers()``), ``--load-sharing METRIC``, ``--dt``,
-    ``--duration``, ``--out`` (default ``out/<scenario>``), ``--law``, ``--no-progress``, and for
+    ``--duration``, ``--out`` (default ``out/<scenario>``), ``--law``, ``--no-progress``, ``--html``, and for
     ``cooperative`` ``--robot NAME`` (:data:`formulations.robots.ROBOTS`).  Returns the
     ``run`` parser.  The handler is ``args.func(args) -> exit code``.
     """
@@ -103,6 +105,7 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
         p.add_argument("--duration", type=float, default=None, help=f"simulated time [s] (default {duration})")
         p.add_argument("--out", default=None, help=f"output directory (default out/{name})")
         p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
+        p.add_argument("--html", action="store_true", help="also record the run and write its 3D animation (HTML)")
         if name == "cooperative":
             p.add_argument(
                 "--robot",

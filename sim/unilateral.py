@@ -20,7 +20,8 @@ constraint of the KKT system, as a bilateral one) or *released* (its row is not)
   energy).  The event's time interpolates the gap linearly to its zero crossing.
 
 Both events are :class:`sim.contacts.ContactEvent` s, ``"loss"`` at lift-off and
-``"contact"`` at touchdown, as for the elastic contacts.
+``"contact"`` at touchdown, as for the elastic contacts (``docs/architecture.md``, "Contacts in
+the plant").
 """
 
 from __future__ import annotations
