@@ -29,9 +29,9 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
-from formulations._checks import as_spd, as_vector, positive
+from formulations._checks import as_spd, as_vector, positive, real_array
 from formulations.arms import TOOL_FRAME
-from formulations.errors import ParameterError, ShapeError, UnknownNameError
+from formulations.errors import NotSPDError, ParameterError, ShapeError, UnknownNameError
 from formulations.limits import JointLimits, finite_bounds
 from formulations.surfaces import Surface
 
@@ -45,7 +45,7 @@ def _as_se3(value: pin.SE3 | ArrayLike | None, name: str) -> pin.SE3:
         return pin.SE3.Identity()
     if isinstance(value, pin.SE3):
         return pin.SE3(value)
-    arr = np.asarray(value, dtype=float)
+    arr = real_array(value, name, "4x4 matrix or 3-vector")
     if arr.shape == (3,):
         return pin.SE3(np.eye(3), arr)
     if arr.shape == (4, 4):
@@ -104,7 +104,9 @@ class RigidObject:
 
     The object frame's origin is the centre of mass.  ``planar=True`` makes it
     a planar body (x, y, rotation about z) for planar scenes; only ``I_zz``
-    then matters.
+    then matters.  The inertia must be symmetric and positive definite (a point
+    mass, ``inertia = 0``, would make the object's mass matrix singular); for a
+    planar body it must be positive semi-definite with ``I_zz > 0``.
     """
 
     mass: float
@@ -114,7 +116,13 @@ class RigidObject:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "mass", positive(self.mass, f"{self.name} mass"))
-        object.__setattr__(self, "inertia", as_spd(self.inertia, 3, f"{self.name} inertia", allow_psd=True))
+        what = f"{self.name} inertia"
+        inertia = as_spd(self.inertia, 3, what, allow_psd=self.planar)
+        if self.planar and not inertia[2, 2] > 1e-14 * max(1.0, float(np.max(np.abs(inertia)))):
+            raise NotSPDError(
+                f"{what} of a planar body needs I_zz > 0 (its only rotational inertia), got {inertia[2, 2]}"
+            )
+        object.__setattr__(self, "inertia", inertia)
         if not self.name or SEP in self.name:
             raise ParameterError(f"object name must be non-empty and contain no {SEP!r}, got {self.name!r}")
 
@@ -160,11 +168,20 @@ class Contact:
 
     ``frame`` is an assembly frame name: ``"object"`` (the default) for the
     object of Part III, or ``"<arm>/tool"`` for the single arm of Part II.
+
+    A rigid surface is bilateral by default: ``phi(p) = 0`` holds whatever the
+    sign of its force, the seed's model (Part II eq 9b, Part III eq 16), so it
+    can pull.  ``unilateral=True`` makes it a one-sided contact, ``phi(p) >= 0``
+    with a normal force ``lambda >= 0`` that only pushes: the simulated plant
+    releases it when its force would be negative and restores it at touchdown.
+    An elastic surface (Part II eq 18) only pushes already, so it takes no
+    ``unilateral`` flag.
     """
 
     surface: Surface
     frame: str = "object"
     point: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+    unilateral: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.surface, Surface):
@@ -172,6 +189,14 @@ class Contact:
                 f"Contact needs a formulations.surfaces.Surface (e.g. Plane), got {type(self.surface).__name__}"
             )
         object.__setattr__(self, "point", as_vector(self.point, 3, f"contact point on {self.frame!r}"))
+        if not isinstance(self.unilateral, bool | np.bool_):
+            raise ParameterError(f"Contact unilateral must be True or False, got {self.unilateral!r}")
+        if self.unilateral and self.surface.is_elastic:
+            raise ParameterError(
+                f"surface {self.surface.name!r} is elastic (stiffness={self.surface.stiffness}): its force "
+                "only pushes already (Part II eq 18); unilateral=True is for rigid surfaces"
+            )
+        object.__setattr__(self, "unilateral", bool(self.unilateral))
 
 
 class ConstraintBlock(NamedTuple):
@@ -586,7 +611,7 @@ class Assembly:
         if self.n_constraints == 0:
             return v.copy()
         J = constraint_jacobian(self, self.create_data(), q)
-        Winv = np.eye(self.nv) if metric is None else np.linalg.inv(np.asarray(metric, dtype=float))
+        Winv = np.eye(self.nv) if metric is None else np.linalg.inv(as_spd(metric, self.nv, "metric"))
         A = J @ Winv @ J.T + 1e-14 * np.eye(J.shape[0])
         return np.asarray(v - Winv @ J.T @ np.linalg.solve(A, J @ v))
 

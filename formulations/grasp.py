@@ -35,7 +35,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import LinAlgError, cho_factor, cho_solve
 
-from formulations._checks import as_matrix, as_spd, as_vector, positive
+from formulations._checks import as_matrix, as_spd, as_vector, finite, positive, real_array
 from formulations.errors import NonFiniteError, ParameterError, ShapeError, SingularGraspError, UnknownNameError
 
 Array = NDArray[np.float64]
@@ -61,10 +61,7 @@ def _as_offsets(offsets: ArrayLike) -> Array:
         and math.isfinite(float(np.sum(offsets)))
     ):
         return offsets  # the common, valid input (an infinite or NaN entry makes the sum non-finite)
-    try:
-        arr = np.asarray(offsets, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ShapeError(f"offsets must be a numeric (v, 3) or (v, 2) array, got {offsets!r}") from exc
+    arr = real_array(offsets, "offsets", "(v, 3) or (v, 2) array")
     if arr.ndim == 1 and arr.shape[0] in (2, 3):
         arr = arr[None, :]
     if arr.ndim != 2 or arr.shape[1] not in (2, 3) or arr.shape[0] < 1:
@@ -437,7 +434,7 @@ def virtual_inertia(
     r = _as_offsets(offsets)
     v, dim = r.shape
     ks = _as_kinds(kinds, v)
-    m_arr = np.asarray(masses, dtype=float)
+    m_arr = real_array(masses, "masses")
     if m_arr.ndim == 0:
         m_arr = np.full(v, float(m_arr))
     m = as_vector(m_arr, v, "masses")
@@ -489,13 +486,7 @@ def _as_scalar(x: ArrayLike, name: str) -> float:
     """A finite float from a scalar (ShapeError for arrays, NonFiniteError for NaN/inf)."""
     if not _is_scalar(x):
         raise ShapeError(f"planar {name} must be a scalar, got shape {np.shape(x)}")
-    try:
-        val = float(np.asarray(x, dtype=float))
-    except (TypeError, ValueError) as exc:
-        raise ShapeError(f"{name} must be a number, got {x!r}") from exc
-    if not np.isfinite(val):
-        raise NonFiniteError(f"{name} must be finite, got {val}")
-    return val
+    return finite(x, name)  # type: ignore[arg-type]
 
 
 def _check_rotation(R: ArrayLike, dim: int) -> Array:

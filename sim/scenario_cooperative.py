@@ -5,6 +5,11 @@ box's bottom centre slides along a rest-to-rest quintic on the table while the a
 with ``lambda_d`` and squeeze it with ``squeeze`` newtons (the internal wrench ``F_int_d``: equal and
 opposite forces along the grasp line), under torque limits that bind while the box accelerates.
 
+The plant's table is rigid and unilateral (:mod:`sim.unilateral`): it pushes and never pulls, so a
+controller that pulled the box up would lift it off (a lift-off event, counted in the results).
+While the arms press, the run equals one on the seed's bilateral table (Part III eq 16).  The
+controllers model the table as the seed does, a bilateral constraint.
+
 - ``computed_torque`` (default): 7-DoF arms, :class:`~qphybrid.laws.CooperativeAccelerationLaw`
   (eq 41 at the acceleration level, eqs 43-44) through :class:`~qphybrid.HybridController`: a hard
   object tangent task, the hard table force, the internal wrench ``S f_cl*``, the load-sharing metric
@@ -25,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from sim.options import StepLimit, check_duration, check_step, sliding_limit, tracking_limit
 from sim.runlog import (
     Array,
     ScenarioError,
@@ -38,7 +44,7 @@ from sim.runlog import (
 )
 from sim.view.run import save_run, view_recorder
 
-__all__ = ["COOP", "COOPERATIVE_LAWS", "LOAD_SHARING", "run_cooperative", "view_assembly"]
+__all__ = ["COOP", "COOPERATIVE_LAWS", "LOAD_SHARING", "run_cooperative", "step_limits", "view_assembly"]
 
 #: The Part III laws of the scenario.
 COOPERATIVE_LAWS: tuple[str, ...] = ("computed_torque", "robust_adaptive")
@@ -82,6 +88,16 @@ def _box_start(asm: Any, q: Array) -> tuple[Array, Array]:
     return x_t0, data.oMf[asm.object_frame].rotation.copy()
 
 
+def _robot_arm(law: str, robot: str) -> Any:
+    """The arm model of ``robot`` (:data:`formulations.robots.ROBOTS`); the robust adaptive law needs 6 joints."""
+    from formulations.robots import load_robot
+
+    arm = load_robot(robot)
+    if law != "computed_torque" and arm.nv != 6:
+        raise ScenarioError(f"--law {law} needs 6-DoF arms (the square J_c of eq 37); --robot {robot} has {arm.nv}")
+    return arm
+
+
 def _build(law: str, solver: str, load_sharing: str, robot: str | None = None) -> tuple[Any, Any, Array, int, Any]:
     """``(controller, true assembly, q0, ndof, torque limits)`` of one law, on the built-in arms or ``robot``."""
     from qphybrid import CooperativeAccelerationLaw, HybridController
@@ -92,13 +108,9 @@ def _build(law: str, solver: str, load_sharing: str, robot: str | None = None) -
     arm = None
     tau_limit: Any = COOP["tau_limit"]
     if robot is not None:
-        from formulations.robots import load_robot
-
-        arm = load_robot(robot)
-        if law != "computed_torque" and arm.nv != 6:
-            raise ScenarioError(f"--law {law} needs 6-DoF arms (the square J_c of eq 37); --robot {robot} has {arm.nv}")
+        arm = _robot_arm(law, robot)
         ndof = arm.nv
-    true = two_arms_box_on_table(ndof, mass=COOP["mass"], arm=arm)
+    true = two_arms_box_on_table(ndof, mass=COOP["mass"], arm=arm, unilateral=True)  # the table only pushes
     q0 = two_arms_box_q(true)
     if robot is not None:
         tau_limit = true.effort_limits()  # the URDF's
@@ -123,14 +135,43 @@ def _build(law: str, solver: str, load_sharing: str, robot: str | None = None) -
     return ctrl, true, q0, ndof, tau_limit
 
 
+def step_limits(law: str, robot: str | None = None) -> dict[str, StepLimit]:
+    """The largest step each law run for ``law`` (one of :data:`COOPERATIVE_LAWS` or ``"all"``) accepts.
+
+    - ``computed_torque``: the object's tangent error mode ``s^2 + k_v s + k_p`` (eqs 41, 43), its fastest root;
+    - ``robust_adaptive``: the sliding variable decays at ``k / lambda_min(E_t^T M_c E_t)`` (eqs 45-47,
+      ``M_c`` of eq 40 for the true 6-DoF scene at the start, on the arms of ``robot`` if given).
+
+    Each rate gives ``dt <= 1.5 / rate`` (:func:`sim.options.zoh_limit`).
+    """
+    from formulations.cooperative import CooperativeConstraintSpace
+    from sim.scenes import two_arms_box_on_table, two_arms_box_q
+
+    laws = COOPERATIVE_LAWS if law == "all" else (validate_name("law", law, (*COOPERATIVE_LAWS, "all")),)
+    out: dict[str, StepLimit] = {}
+    for name in laws:
+        gains = COOP[name]
+        if name == "computed_torque":
+            out[name] = tracking_limit(name, gains["k_p"], gains["k_v"])
+            continue
+        arm = None if robot is None else _robot_arm(name, robot)
+        true = two_arms_box_on_table(6, mass=COOP["mass"], arm=arm)
+        q0 = two_arms_box_q(true)
+        t = CooperativeConstraintSpace(true).terms(true.create_data(), q0, np.zeros(true.nv))
+        out[name] = sliding_limit(name, gains["k"], t.E_t.T @ t.M_c @ t.E_t, "M_c, tangent")
+    return out
+
+
 class _Recorder:
     """What the plant measured after each step: the table force and the squeeze along the grasp line."""
 
     def __init__(self) -> None:
         self.table: list[float] = []
         self.squeeze: list[float] = []
+        self.lift_offs = 0
 
     def __call__(self, plant: Any) -> None:
+        self.lift_offs += sum(e.kind == "loss" for e in plant.last_events)
         w = plant.last_grasp_wrenches
         self.table.append(float(plant.last_surface_forces["contact0"]))
         self.squeeze.append(0.5 * float(w["right"][1] - w["left"][1]))
@@ -154,6 +195,7 @@ def _summary(
         "max util": f"{util.max():.2f}",
         "limit steps": f"{int(bound.sum())}",
         "soft steps": f"{int((H['mode'] == 'soft').sum())}",
+        "lift-offs": f"{rec.lift_offs}",
         "solve/step [us]": f"{1e6 * np.mean(H['step_time']):.0f}",
         "wall [s]": f"{wall_time:.1f}",
         "real-time factor": f"{real_time_factor(H, wall_time):.2f}",
@@ -268,13 +310,14 @@ def run_cooperative(
     laws = COOPERATIVE_LAWS if law == "all" else (validate_name("law", law, (*COOPERATIVE_LAWS, "all")),)
     validate_name("load-sharing metric", load_sharing, LOAD_SHARING)
     validate_name("solver", solver, available_solvers())
+    dt = check_step(dt, step_limits(law, robot).values(), option="dt")
+    steps = check_duration(duration, dt, option="duration")
     out = check_out_dir(out_dir)
-    steps = round(duration / dt)
     print(
         f"cooperative scenario: {COOP['mass']:g} kg box slides {COOP['stroke']} m on the table from "
         f"t = {COOP['t_start']} s in {COOP['t_move']} s, lambda_d = {COOP['lambda_d']} N, squeeze "
         f"{COOP['squeeze']} N, |tau| <= {COOP['tau_limit']} N m, load sharing {load_sharing!r}, dt = {dt} s, "
-        f"{duration} s, solver {solver}"
+        f"{duration} s, solver {solver}; the table is rigid and unilateral (it pushes, never pulls)"
     )
     for name in laws:
         print(

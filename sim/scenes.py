@@ -99,8 +99,13 @@ def two_arms_box_on_table(
     arm: ArmSource | None = None,
     tool_frame: str = "tool",
     bases: tuple[pin.SE3, pin.SE3] | None = None,
+    unilateral: bool = False,
 ) -> Assembly:
-    """:func:`two_arms_box` with the box's bottom centre held on a table (the plane through it)."""
+    """:func:`two_arms_box` with the box's bottom centre held on a table (the plane through it).
+
+    The table is rigid and bilateral (the seed's Part III eq 16: it can pull), or with
+    ``unilateral=True`` one-sided: it only pushes, and the box lifts off when pulled up.
+    """
     kw = dict(mass=mass, arm=arm, tool_frame=tool_frame, bases=bases)
     probe = two_arms_box(ndof, **kw)  # type: ignore[arg-type]
     data = probe.create_data()
@@ -108,7 +113,8 @@ def two_arms_box_on_table(
     pin.framesForwardKinematics(probe.model, data, q)
     height = float(data.oMf[probe.object_frame].translation[2]) - 0.1
     table = Plane([0.0, 0.0, 1.0], height, name="table")
-    return two_arms_box(ndof, [Contact(table, "object", np.array([0.0, 0.0, -0.1]))], **kw)  # type: ignore[arg-type]
+    contact = Contact(table, "object", np.array([0.0, 0.0, -0.1]), unilateral=unilateral)
+    return two_arms_box(ndof, [contact], **kw)  # type: ignore[arg-type]
 
 
 def arms_around_object(n: int, arm: ArmSource | None = None, *, tool_frame: str = "tool") -> Assembly:
