@@ -141,7 +141,9 @@ def torque_limits(value: object, n: int, names: Sequence[str]) -> tuple[NDArray[
         if arr.ndim == 0:
             arr = np.full(n, float(arr))
         if arr.shape != (n,):
-            raise ShapeError(f"{what} must be a scalar or {n} values (one per joint), got shape {arr.shape}")
+            raise ShapeError(
+                f"{what} must be a scalar or have shape ({n},) (one value per joint), got shape {arr.shape}"
+            )
         if np.isnan(arr).any():
             raise NonFiniteError(f"{what} is NaN at joints {joints(np.isnan(arr))}: {arr.tolist()}")
         return arr

@@ -16,7 +16,6 @@ from numpy.typing import ArrayLike, NDArray
 
 from formulations._checks import as_vector
 from formulations.errors import NonFiniteError, ParameterError, ShapeError
-from qphybrid.problem import INF
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.intp]
@@ -90,17 +89,6 @@ def _check_weight_size(w: float | Array, k: int, name: str) -> None:
 
 def _opt_vector(value: ArrayLike | None, name: str) -> Array | None:
     return None if value is None else _vec(value, name)
-
-
-def _limits_vector(value: Any, n: int, name: str) -> Array:
-    arr = np.asarray(value, dtype=float)
-    if arr.ndim == 0:
-        arr = np.full(n, float(arr))
-    if arr.shape != (n,):
-        raise ShapeError(f"{name} must be a scalar or have shape ({n},), got shape {arr.shape}")
-    if np.any(np.isnan(arr)):
-        raise NonFiniteError(f"{name} contains NaN: {arr.tolist()}")
-    return np.clip(arr, -INF, INF)
 
 
 def _state(x: ArrayLike, n: int, name: str) -> Array:

@@ -125,7 +125,7 @@ class HybridController:
         law: Law,
         *,
         solver: str | QPSolver = "daqp",
-        torque_limits: float | ArrayLike | tuple[ArrayLike, ArrayLike] | None = None,
+        torque_limits: float | ArrayLike | dict[str, ArrayLike] | None = None,
         load_sharing: str | LoadSharing = "pinv",
         realization: Literal["auto", "torque", "acceleration"] = "auto",
         posture: Posture | Literal[False] | None = None,

@@ -128,7 +128,7 @@ def distribute_load(
     q: ArrayLike,
     v: ArrayLike | None = None,
     object_acceleration: ArrayLike | None = None,
-    torque_limits: float | ArrayLike | tuple[ArrayLike, ArrayLike] | None = None,
+    torque_limits: float | ArrayLike | dict[str, ArrayLike] | None = None,
     metric: str | LoadSharing = "pinv",
     solver: str | QPSolver = "daqp",
     *,

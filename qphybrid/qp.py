@@ -40,9 +40,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from formulations._checks import torque_limits
 from formulations.assembly import Assembly
 from formulations.errors import ParameterError, ShapeError
-from qphybrid._checks import _limits_vector, _states, trusted
+from qphybrid._checks import _states, trusted
 from qphybrid.assembler import Layout
 from qphybrid.command import (
     Command,
@@ -55,6 +56,7 @@ from qphybrid.command import (
 from qphybrid.context import StepContext
 from qphybrid.elimination import ELIMINATIONS, Elimination
 from qphybrid.load_sharing import LoadSharing, grasp_layout, torque_scale, wrench_weight
+from qphybrid.problem import INF
 from qphybrid.solvers import Problem, QPSolver, get_solver
 from qphybrid.tasks import (
     AccelerationTask,
@@ -113,9 +115,10 @@ class HybridQP:
             ``"torque"``) or a :class:`~qphybrid.load_sharing.LoadSharing`.
         solver: a name from :func:`qphybrid.solvers.available_solvers` or a
             :class:`~qphybrid.solvers.QPSolver`; the object is kept for every step.
-        torque_limits: None (the arms' effort limits, symmetric), a scalar or
-            ``(n_act,)`` vector ``tau_max`` (symmetric), or a pair
-            ``(tau_min, tau_max)``.
+        torque_limits: None (the arms' effort limits, symmetric), or the one form of
+            :func:`formulations._checks.torque_limits`: a scalar or ``n_act`` bounds ``t``
+            (``-t <= tau <= t``; a tuple is a sequence like a list, never a box), or an
+            explicit box ``{"lower": ..., "upper": ...}`` / a ``2 x n_act`` array.
         weights: :class:`~qphybrid.command.Weights`.
         soft_constraints: :class:`~qphybrid.command.SoftConstraints`.
         baumgarte: ``(k_p, k_d)`` of the constraint stabilization (>= 0).
@@ -139,7 +142,7 @@ class HybridQP:
         *,
         load_sharing: str | LoadSharing = "pinv",
         solver: str | QPSolver = "daqp",
-        torque_limits: float | ArrayLike | tuple[ArrayLike, ArrayLike] | None = None,
+        torque_limits: float | ArrayLike | dict[str, ArrayLike] | None = None,
         weights: Weights | None = None,
         soft_constraints: SoftConstraints | None = None,
         baumgarte: tuple[float, float] = (0.0, 0.0),
@@ -271,22 +274,16 @@ class HybridQP:
         return names
 
     def _torque_limits(self, spec: Any) -> tuple[Array, Array]:
-        na = self.na
+        """The torque box from ``torque_limits`` (:func:`formulations._checks.torque_limits`; None: the arms' own)."""
         if spec is None:
             hi = self.assembly.effort_limits()
-            return -hi, hi.copy()
-        if isinstance(spec, tuple) and len(spec) == 2:
-            lo = _limits_vector(spec[0], na, "torque_limits[0] (tau_min)")
-            hi = _limits_vector(spec[1], na, "torque_limits[1] (tau_max)")
+            lo, hi = -hi, hi.copy()
         else:
-            hi = _limits_vector(spec, na, "torque_limits")
-            if np.any(hi <= 0):
-                raise ParameterError(f"symmetric torque_limits must be > 0, got {hi.tolist()}")
-            lo = -hi
+            lo, hi = torque_limits(spec, self.na, self.joint_names)
         if np.any(lo >= hi):
             bad = np.flatnonzero(lo >= hi).tolist()
             raise ParameterError(f"torque limits need tau_min < tau_max; violated at joints {bad}")
-        return lo, hi
+        return np.clip(lo, -INF, INF), np.clip(hi, -INF, INF)
 
     def _fixed_limits(self) -> list[Term]:
         """The limits of the options, in slack order: unilateral, friction, internal force, torques."""

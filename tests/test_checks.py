@@ -112,7 +112,7 @@ def test_zero_and_infinite_bounds_are_allowed():
         ([30.0, -1.0], ParameterError, r"must be >= 0 .*negative at joints 'left/joint2'"),
         (-5.0, ParameterError, r"must be >= 0"),
         ([30.0, np.nan], NonFiniteError, r"NaN at joints 'left/joint2'"),
-        ([30.0, 40.0, 50.0], ShapeError, r"a scalar or 2 values \(one per joint\), got shape \(3,\)"),
+        ([30.0, 40.0, 50.0], ShapeError, r"a scalar or have shape \(2,\) \(one value per joint\), got shape \(3,\)"),
         ("30", ShapeError, r"real numeric array, got strings"),
         ([30.0 + 1j, 4.0], ShapeError, r"got complex numbers"),
         ({"lower": -1.0}, ParameterError, r"exactly the keys 'lower' and 'upper', got \['lower'\]"),

@@ -719,3 +719,16 @@ def test_solution_reports_the_run():
     # a second step reuses the layout and the persistent solver, and gives the same answer
     again = qp.solve(q, v, cmd)
     np.testing.assert_allclose(again.tau, sol.tau, atol=1e-10)
+
+
+def test_torque_limits_take_one_form_a_tuple_is_per_joint_symmetric():
+    """Issue: a tuple of two on a 2-joint arm was read as the box [30, 40]; it is +-30, +-40 (one documented form)."""
+    asm = planar_two_link_on_wall()
+    qp = HybridQP(asm, torque_limits=(30.0, 40.0))
+    np.testing.assert_array_equal(qp.tau_lo, [-30.0, -40.0])
+    np.testing.assert_array_equal(qp.tau_hi, [30.0, 40.0])
+    np.testing.assert_array_equal(HybridQP(asm, torque_limits=[30.0, 40.0]).tau_hi, qp.tau_hi)
+    box = HybridQP(asm, torque_limits={"lower": [-10.0, -5.0], "upper": [30.0, 40.0]})
+    np.testing.assert_array_equal(box.tau_lo, [-10.0, -5.0])
+    with pytest.raises(ParameterError, match=r"symmetric torque_limits must be >= 0"):
+        HybridQP(asm, torque_limits=(-30.0, 40.0))

@@ -43,11 +43,17 @@ def test_building_the_plant_limits_blas_to_one_thread_and_keep_leaves_it():
 
 
 def test_explicit_limit_and_undo():
-    start = threads.blas_threads()
-    threads.limit_blas_threads(1)
-    assert all(n == 1 for n in threads.blas_threads())
+    was_limited = threads._limiter is not None  # another test may have built a plant already
     threads.limit_blas_threads(None)
-    assert threads.blas_threads() == start
+    original = threads.blas_threads()
+    try:
+        threads.limit_blas_threads(1)
+        assert all(n == 1 for n in threads.blas_threads())
+        threads.limit_blas_threads(None)
+        assert threads.blas_threads() == original
+    finally:
+        if was_limited:
+            threads.limit_blas_threads(1)
 
 
 def test_bad_thread_counts_are_named(monkeypatch):
