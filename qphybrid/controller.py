@@ -128,7 +128,7 @@ class HybridController:
         law: Law,
         *,
         solver: str | QPSolver = "daqp",
-        torque_limits: float | ArrayLike | tuple[ArrayLike, ArrayLike] | None = None,
+        torque_limits: float | ArrayLike | dict[str, ArrayLike] | None = None,
         load_sharing: str | LoadSharing = "pinv",
         realization: Literal["auto", "torque", "acceleration"] = "auto",
         posture: Posture | Literal[False] | None = None,
@@ -204,6 +204,8 @@ class HybridController:
         self.history = History()
         self._who = who
         self._soft = self.fallback.weights
+        # the hard command leaves the internal wrench to a wrench metric centred on it (docs/qp.md)
+        self._internal_weight = 0.0 if self.qp.W is not None else self.fallback.internal
         self.last_command: Command | None = None
         self._act = asm.actuated_v
 
@@ -267,7 +269,7 @@ class HybridController:
         extra = self._posture(ctx.q, ctx.v)
         d = self.law.update(tt, ctx, self.mode)
         mode = "torque" if self.mode == "torque" else "hard"
-        cmd = d.command(self.mode, self._soft, extra)
+        cmd = d.command(self.mode, extra, internal_weight=self._internal_weight)
         try:
             sol = qp.solve_step(cmd)
         except QPSolveError:

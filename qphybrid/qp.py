@@ -40,10 +40,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from formulations._checks import torque_limits
 from formulations.assembly import Assembly
 from formulations.errors import ParameterError, ShapeError
 from formulations.limits import JointLimits
-from qphybrid._checks import _limits_vector, _states, trusted
+from qphybrid._checks import _states, trusted
 from qphybrid.assembler import Layout
 from qphybrid.command import (
     Command,
@@ -56,6 +57,7 @@ from qphybrid.command import (
 from qphybrid.context import StepContext
 from qphybrid.elimination import ELIMINATIONS, Elimination
 from qphybrid.load_sharing import LoadSharing, grasp_layout, torque_scale, wrench_weight
+from qphybrid.problem import INF
 from qphybrid.solvers import Problem, QPSolver, get_solver
 from qphybrid.tasks import (
     AccelerationTask,
@@ -82,6 +84,7 @@ from qphybrid.terms import (
 )
 from qphybrid.terms import FrictionPyramid as FrictionLimit
 from qphybrid.terms.motion import task_kind
+from qphybrid.threads import limit_by_default
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.intp]
@@ -117,9 +120,10 @@ class HybridQP:
             ``"torque"``) or a :class:`~qphybrid.load_sharing.LoadSharing`.
         solver: a name from :func:`qphybrid.solvers.available_solvers` or a
             :class:`~qphybrid.solvers.QPSolver`; the object is kept for every step.
-        torque_limits: None (the arms' effort limits, symmetric), a scalar or
-            ``(n_act,)`` vector ``tau_max`` (symmetric), or a pair
-            ``(tau_min, tau_max)``.
+        torque_limits: None (the arms' effort limits, symmetric), or the one form of
+            :func:`formulations._checks.torque_limits`: a scalar or ``n_act`` bounds ``t``
+            (``-t <= tau <= t``; a tuple is a sequence like a list, never a box), or an
+            explicit box ``{"lower": ..., "upper": ...}`` / a ``2 x n_act`` array.
         weights: :class:`~qphybrid.command.Weights`.
         soft_constraints: :class:`~qphybrid.command.SoftConstraints`.
         baumgarte: ``(k_p, k_d)`` of the constraint stabilization (>= 0).
@@ -147,7 +151,7 @@ class HybridQP:
         *,
         load_sharing: str | LoadSharing = "pinv",
         solver: str | QPSolver = "daqp",
-        torque_limits: float | ArrayLike | tuple[ArrayLike, ArrayLike] | None = None,
+        torque_limits: float | ArrayLike | dict[str, ArrayLike] | None = None,
         weights: Weights | None = None,
         soft_constraints: SoftConstraints | None = None,
         baumgarte: tuple[float, float] = (0.0, 0.0),
@@ -159,6 +163,20 @@ class HybridQP:
     ) -> None:
         if not isinstance(assembly, Assembly):
             raise ParameterError(f"HybridQP needs a formulations.Assembly, got {type(assembly).__name__}")
+        limit_by_default()  # one BLAS thread for these small matrices (qphybrid.threads)
+        #: the constructor's keyword arguments (see :meth:`variant`)
+        self.options: dict[str, Any] = dict(
+            load_sharing=load_sharing,
+            solver=solver,
+            torque_limits=torque_limits,
+            weights=weights,
+            soft_constraints=soft_constraints,
+            baumgarte=baumgarte,
+            elimination=elimination,
+            active_tol=active_tol,
+            solver_options=solver_options,
+            limits=tuple(limits),
+        )
         self.assembly = assembly
         self.model = assembly.model
         self.weights = weights if weights is not None else Weights()
@@ -270,22 +288,16 @@ class HybridQP:
         return names
 
     def _torque_limits(self, spec: Any) -> tuple[Array, Array]:
-        na = self.na
+        """The torque box from ``torque_limits`` (:func:`formulations._checks.torque_limits`; None: the arms' own)."""
         if spec is None:
             hi = self.assembly.effort_limits()
-            return -hi, hi.copy()
-        if isinstance(spec, tuple) and len(spec) == 2:
-            lo = _limits_vector(spec[0], na, "torque_limits[0] (tau_min)")
-            hi = _limits_vector(spec[1], na, "torque_limits[1] (tau_max)")
+            lo, hi = -hi, hi.copy()
         else:
-            hi = _limits_vector(spec, na, "torque_limits")
-            if np.any(hi <= 0):
-                raise ParameterError(f"symmetric torque_limits must be > 0, got {hi.tolist()}")
-            lo = -hi
+            lo, hi = torque_limits(spec, self.na, self.joint_names)
         if np.any(lo >= hi):
             bad = np.flatnonzero(lo >= hi).tolist()
             raise ParameterError(f"torque limits need tau_min < tau_max; violated at joints {bad}")
-        return lo, hi
+        return np.clip(lo, -INF, INF), np.clip(hi, -INF, INF)
 
     def _fixed_limits(self) -> list[Term]:
         """The limits of the options, in slack order: unilateral, friction, internal force, torques."""
@@ -427,6 +439,13 @@ class HybridQP:
             objective=res.obj,
             result=res,
         )
+
+    def variant(self, **changes: Any) -> HybridQP:
+        """A new QP on the same assembly with the same options but ``changes`` (e.g. ``elimination="none"``).
+
+        A solver given as an object is shared; pass ``solver=<name>`` for a fresh one.
+        """
+        return HybridQP(self.assembly, **{**self.options, **changes})
 
     # ------------------------------------------------------------------ inspection
     def constraint_terms(self, q: ArrayLike, v: ArrayLike) -> tuple[Array, Array]:
