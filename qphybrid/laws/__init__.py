@@ -16,6 +16,9 @@
 
 - :mod:`qphybrid.laws.acceleration`: the acceleration-level forms of the
   computed-torque laws (Part II eqs 29-32, Part III eq 41), for redundant arms.
+- :mod:`qphybrid.laws.impedance`: the acceleration-level form of the
+  impedance law (Part II eqs 53-57) on an elastic surface, for redundant arms
+  (its task: :mod:`qphybrid.laws.elastic_contact`).
 - :mod:`qphybrid.laws.targets`: the one core of each computed-torque law (its
   motion and force targets), shared by its torque- and acceleration-level forms.
 - :mod:`qphybrid.laws.base`: the one interface, ``Law.update(t, measurement,
@@ -55,7 +58,9 @@ from qphybrid.laws.cooperative import (
     internal_force_coordinates,
     stack_grasp_wrenches,
 )
+from qphybrid.laws.elastic_contact import ElasticContactTask
 from qphybrid.laws.grasp_geometry import GraspGeometry, internal_force_basis, stack_wrenches
+from qphybrid.laws.impedance import ImpedanceSignals, SurfaceImpedanceLaw
 from qphybrid.laws.joint_space import (
     JointSpaceController,
     JointSpaceLaw,
@@ -142,11 +147,13 @@ __all__ = [
     "CooperativeSignals",
     "Cosine",
     "Demand",
+    "ElasticContactTask",
     "ForceMotionTargets",
     "GainConditionWarning",
     "GraspGeometry",
     "HybridComputedTorque",
     "HybridSignals",
+    "ImpedanceSignals",
     "InternalForceError",
     "JointSpaceController",
     "JointSpaceLaw",
@@ -169,6 +176,7 @@ __all__ = [
     "SoftWeights",
     "Spline",
     "SurfaceAccelerationLaw",
+    "SurfaceImpedanceLaw",
     "SurfaceTangentTask",
     "TangentTask",
     "Targets",
