@@ -140,6 +140,13 @@ class Writer:
         self.elim.qdd_rows(L, Gz, shift)
         self._bounds(lo, hi, shift)
 
+    def ineq_sides(self, lo: Array | float | None, hi: Array | float | None) -> None:
+        """New sides for inequality rows written once in :meth:`~qphybrid.terms.base.Term.prepare`.
+
+        Only for rows the elimination maps without a shift (rows on the arms' accelerations).
+        """
+        self._bounds(lo, hi, 0.0)
+
     # ------------------------------------------------------------------ objectives
     def cost_qdd_rows(self, L: Array, b: Array, weight: float | Array, *, object_only: bool = False) -> None:
         """``weight |L qdd - b|^2`` as residual variables: rows ``L z - e = b``, ``2 weight`` on ``P``'s diagonal."""

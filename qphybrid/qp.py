@@ -427,7 +427,7 @@ class HybridQP:
             slacks={name: x[nz0 + sl.start : nz0 + sl.stop] for name, sl in lay.soft_groups},
             limit_active=active,
             joint_names=self.joint_names,
-            joint_limit_active=_NO_JOINT_LIMITS if jl is None else jl.active(qdd, self.active_tol),
+            joint_limit_active=_NO_JOINT_LIMITS if jl is None else jl.active(qdd),
             joint_limit_names=() if jl is None else jl.names,
             grasp_offsets=ctx.grasp_offsets,
             grasp_kinds=self.grasp_kinds,

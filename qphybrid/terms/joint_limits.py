@@ -85,9 +85,10 @@ __all__ = [
     "DEFAULT_VELOCITY_HORIZON",
     "DEFAULT_VELOCITY_MARGIN",
     "JointLimitBounds",
-    "joint_limit_bounds",
 ]
 
+#: A bound this large stands for no bound [rad/s^2 or m/s^2].
+OPEN = 1e20
 #: The default position horizon ``h`` [s]: near a limit the speed towards it is at most distance / ``h``.
 DEFAULT_HORIZON = 0.05
 #: The default velocity horizon ``h_v`` [s]: at least the control period, at most ``h``.
@@ -96,36 +97,6 @@ DEFAULT_VELOCITY_HORIZON = 0.01
 DEFAULT_MARGIN = 1e-3
 #: The default margin [rad/s or m/s] below the velocity limits.
 DEFAULT_VELOCITY_MARGIN = 1e-2
-
-
-def joint_limit_bounds(
-    q: Array,
-    v: Array,
-    lower: Array,
-    upper: Array,
-    velocity: Array,
-    horizon: Array | float,
-    velocity_horizon: Array | float,
-) -> tuple[Array, Array]:
-    """``(lo, hi)`` with ``lo <= qdd <= hi`` for joints at positions ``q`` (NaN: no position) and velocities ``v``.
-
-    The rows of the module docstring: ``(q_lim - q - (h + h_v) v) / (h h_v)`` for the position limits,
-    ``(+-v_max - v) / h_v`` for the velocity limit, the tighter of each side, and the position
-    rows alone where the two disagree.
-    """
-    hh = np.multiply(horizon, velocity_horizon)
-    lead = q + np.add(horizon, velocity_horizon) * v
-    with np.errstate(invalid="ignore"):
-        p_hi = np.where(np.isnan(q), np.inf, (upper - lead) / hh)
-        p_lo = np.where(np.isnan(q), -np.inf, (lower - lead) / hh)
-    v_hi = (velocity - v) / velocity_horizon
-    v_lo = (-velocity - v) / velocity_horizon
-    hi = np.minimum(p_hi, v_hi)
-    lo = np.maximum(p_lo, v_lo)
-    clash = lo > hi
-    if clash.any():
-        hi[clash], lo[clash] = p_hi[clash], p_lo[clash]
-    return lo, hi
 
 
 def _horizon(value: ArrayLike, n: int, name: str) -> Array:
@@ -137,6 +108,13 @@ def _horizon(value: ArrayLike, n: int, name: str) -> Array:
     if not np.all(np.isfinite(arr) & (arr > 0)):
         raise ParameterError(f"{name} must be finite and > 0 [s], got {arr.tolist()}")
     return arr
+
+
+def _as_slice(index: NDArray[np.intp]) -> slice | NDArray[np.intp]:
+    """``index`` as a slice when it is a run ``k0, k0 + 1, ...``, else itself."""
+    if index.size and np.array_equal(index, np.arange(index[0], index[0] + index.size)):
+        return slice(int(index[0]), int(index[0]) + index.size)
+    return index
 
 
 class JointLimitBounds(Term):
@@ -202,10 +180,24 @@ class JointLimitBounds(Term):
         #: the speeds the velocity rows aim at (the limits less ``velocity_margin``)
         self.velocity = limits.velocity[keep] - m_v
         self.horizon, self.velocity_horizon = h[keep], hv[keep]
-        self._has_q = self.q_index >= 0
-        self._q = np.full(keep.size, np.nan)
+        # the four bounds [position hi; position lo; velocity hi; velocity lo] are C0 + Cx x + Cv v
+        hh, hs, hv_k = self.horizon * self.velocity_horizon, self.horizon + self.velocity_horizon, hv[keep]
+        self._C0 = np.array([self.upper / hh, self.lower / hh, self.velocity / hv_k, -self.velocity / hv_k])
+        self._Cx = np.where(has_q[keep], -1.0 / hh, 0.0)  # joints with no position: no position term
+        self._Cv = np.array([-hs / hh, -hs / hh, -1.0 / hv_k, -1.0 / hv_k])
+        self._qx = np.where(has_q[keep], limits.q_index[keep], 0)
+        # the usual layout: the limited joints are v[k0:k0+n] and q[j0:j0+n] (slices, no gather)
+        self._vs: slice | NDArray[np.intp] = _as_slice(self.v_index)
+        self._qs: slice | NDArray[np.intp] = _as_slice(self._qx)
+        C0 = self._C0
+        #: some side of some row has no bound (a one-sided position limit and no velocity limit)
+        self._open = bool(np.any(np.isinf(C0[0]) & np.isinf(C0[2])) or np.any(np.isinf(C0[1]) & np.isinf(C0[3])))
+        self._B = np.zeros((4, keep.size))
+        self._tmp = np.zeros(keep.size)
+        self._tol = 0.0
         self.lo = np.full(keep.size, -np.inf)
         self.hi = np.full(keep.size, np.inf)
+        self._lo_t, self._hi_t = self.lo.copy(), self.hi.copy()
         self.L: Array = np.zeros((0, 0))
 
     @property
@@ -219,23 +211,52 @@ class JointLimitBounds(Term):
                 raise ShapeError(f"joint limits index v up to {int(self.v_index.max())}, the QP has nv={qp.nv}")
             self.L = np.zeros((self.size, qp.nv))
             self.L[np.arange(self.size), self.v_index] = 1.0
+        self._tol = qp.active_tol
         return Shape(ineq=2 * self.size, soft=self.size)
 
+    def prepare(self, w: Writer) -> None:
+        """The rows' coefficients, written once: ``qdd`` of arm joints maps onto ``z`` without a shift."""
+        w.ineq_qdd(self.L, -np.inf, np.inf)
+
     def bounds(self, q: Array, v: Array) -> tuple[Array, Array]:
-        """``(lo, hi)`` of the limited joints at the full state ``(q, v)`` (:func:`joint_limit_bounds`)."""
-        x = self._q
-        x[self._has_q] = q[self.q_index[self._has_q]]
-        return joint_limit_bounds(
-            x, v[self.v_index], self.lower, self.upper, self.velocity, self.horizon, self.velocity_horizon
-        )
+        """``(lo, hi)`` of the limited joints at the full state ``(q, v)`` (the rows of the module docstring).
+
+        The tighter of the position and velocity bounds on each side; the position bounds alone
+        where the two disagree (only beyond a limit).  Kept in :attr:`lo`, :attr:`hi` (overwritten
+        by the next call).
+        """
+        B, tmp = self._B, self._tmp
+        np.multiply(self._Cv, v[self._vs], out=B)
+        B += self._C0
+        np.multiply(self._Cx, q[self._qs], out=tmp)
+        B[:2] += tmp
+        hi = np.minimum(B[0], B[2], out=self.hi)
+        lo = np.maximum(B[1], B[3], out=self.lo)
+        clash = lo > hi
+        if clash.any():
+            hi[clash], lo[clash] = B[0, clash], B[1, clash]
+        if self._open:  # finite stand-ins for the open sides (never active), for the thresholds below
+            np.clip(hi, -OPEN, OPEN, out=hi)
+            np.clip(lo, -OPEN, OPEN, out=lo)
+        return lo, hi
 
     def fill(self, w: Writer, ctx: StepContext, command: Command) -> None:
-        self.lo, self.hi = self.bounds(ctx.q, ctx.v)
-        w.ineq_qdd(self.L, self.lo, self.hi)
+        lo, hi = self.bounds(ctx.q, ctx.v)
+        w.ineq_sides(lo, hi)
+        # the thresholds of active(): at a bound to within tol (1 + |bound|)
+        tol = self._tol
+        np.multiply(np.abs(hi), -tol, out=self._hi_t)
+        self._hi_t += hi - tol
+        np.multiply(np.abs(lo), tol, out=self._lo_t)
+        self._lo_t += lo + tol
 
-    def active(self, qdd: Array, tol: float) -> NDArray[np.int8]:
-        """Per limited joint: ``+1`` where ``qdd`` is at (or past) its upper bound, ``-1`` at its lower, else 0."""
-        a = qdd[self.v_index]
-        out = (a >= self.hi - tol * (1.0 + np.abs(self.hi))).astype(np.int8)
-        out[a <= self.lo + tol * (1.0 + np.abs(self.lo))] = -1
-        return out
+    def active(self, qdd: Array, tol: float | None = None) -> NDArray[np.int8]:
+        """Per limited joint: ``+1`` where ``qdd`` is at (or past) its upper bound, ``-1`` at its lower, else 0.
+
+        Within ``tol (1 + |bound|)`` of the bound (default: the QP's ``active_tol``).
+        """
+        a = qdd[self._vs]
+        if tol is None:
+            return np.subtract(a >= self._hi_t, a <= self._lo_t, dtype=np.int8)
+        up = a >= self.hi - tol * (1.0 + np.abs(self.hi))
+        return np.subtract(up, a <= self.lo + tol * (1.0 + np.abs(self.lo)), dtype=np.int8)
