@@ -27,6 +27,7 @@ from formulations.surfaces import Plane
 from qphybrid import Forces, HybridController
 from qphybrid.laws import (
     ConstantOrientation,
+    ElasticContactTask,
     GainConditionWarning,
     PolynomialTrajectory,
     SurfaceAccelerationLaw,
@@ -41,9 +42,9 @@ K_SF, K_ST, K_A = 120.0, 20.0, 5.0  # tangent poles: -k_a = -5 (the slower), -k_
 GAINS = dict(NORMAL, k_s=np.r_[K_SF, np.full(5, K_ST)], k_a=K_A)
 
 
-def pressing(offset=(0.0, 0.0), penetration=0.0, damping=0.0, k_e=K_E, robot="spatial_arm", **over):
+def pressing(offset=(0.0, 0.0), penetration=0.0, damping=0.0, k_e=K_E, robot="spatial_arm", mass_scale=1.0, **over):
     """A 7-DoF arm at its neutral posture, its tool ``penetration`` deep in a horizontal elastic plane."""
-    arm = spatial_arm(7) if robot == "spatial_arm" else panda7()
+    arm = spatial_arm(7, mass_scale=mass_scale) if robot == "spatial_arm" else panda7()
     q0 = neutral_configuration(arm)
     data = arm.createData()
     pin.framesForwardKinematics(arm, data, q0)
@@ -60,12 +61,13 @@ def pressing(offset=(0.0, 0.0), penetration=0.0, damping=0.0, k_e=K_E, robot="sp
     return asm, law, q0
 
 
-def run(asm, law, q0, duration):
+def run(asm, law, q0, duration, true=None):
+    """The closed loop; ``true``: the plant's assembly when it is not the controller's."""
     ctrl = HybridController(asm, law)
-    plant = Plant(asm, DT, q0=q0)
+    plant = Plant(asm if true is None else true, DT, q0=q0)
     sig = []
     # a force sensor: the plant's force at the start of the last step, at t = 0 the spring's (at rest)
-    k_e = asm.contacts[0].surface.stiffness
+    k_e = plant.assembly.contacts[0].surface.stiffness
     sensor: object = Forces({"contact0": k_e * plant.penetrations["contact0"]})
     for _ in range(round(duration / DT)):
         s = plant.state
@@ -129,6 +131,18 @@ def test_the_tangent_error_vanishes_at_k_a_while_the_force_holds():
     assert x_ts[200] < 0.05 * x_ts[0]
 
 
+def test_with_wrong_masses_the_force_still_converges():
+    """A nominal model 25 % heavy: no adaptation, yet the force integral brings f to f_d (module notes)."""
+    asm, law, q0 = pressing(offset=(0.02, 0.0), mass_scale=1.25)
+    true, _, _ = pressing()
+    _, plant, sig = run(asm, law, q0, 2.0, true=true)
+    assert abs(sig[-1].e_force) < 1e-3 and abs(plant.last_surface_forces["contact0"] - F_D) < 1e-3
+    assert abs(sig[-1].e_force_integral) > 1e-4  # it settles off zero, at -d_f / c_0
+    # the tangent rows have no integral: their error settles at -d_t / (k_a k_s,t), here 1.6 mm
+    e_t = np.array([np.linalg.norm(s.e_t[:2]) for s in sig])
+    assert 1e-4 < e_t[-1] < 5e-3 and abs(e_t[-1] - e_t[-200]) < 1e-2 * e_t[-1]  # settled
+
+
 @pytest.mark.parametrize("ratio", [0.8, 1.25])
 def test_the_gain_condition_k_s_greater_than_k_f_is_sharp(ratio):
     """k_s,f > k_f (Routh-Hurwitz of the normal loop): decaying below, growing above, warned above.
@@ -170,5 +184,7 @@ def test_inputs_are_checked():
         pressing(k_b=-1.0)
     with pytest.raises(ParameterError, match="k_s must be positive definite"):
         pressing(k_s=np.r_[0.0, np.full(5, K_ST)])
+    with pytest.raises(ParameterError, match="ElasticContactTask target must have 6 entries, got shape"):
+        ElasticContactTask("contact0", law.surface, law.layout, np.zeros(5))
     with pytest.raises(ParameterError, match="elastic; the QP realizes rigid surfaces only"):
         SurfaceAccelerationLaw(asm, law.task.trajectory, lambda_d=F_D, k_p=1.0, k_v=1.0, k_f=1.0)

@@ -44,10 +44,10 @@ when ``k_s,f <= k_f``.  The feed-through ``k_g (e_f + ...)`` is what damps the n
 Adaptation (eq 58): none.  The torque-level law adapts ``Theta_hat`` because its torque is built
 from the regressor ``R_bar Theta_hat``; here the QP's nominal model turns the accelerations into
 torques (``docs/architecture.md``, "Realizations"), so there is no estimate to adapt.  A model
-error leaves an acceleration error on the rows: the force integral removes its effect on the
-force (``ebar_f -> 0`` needs ``f -> f_d`` only in the mean), the tangent error stays bounded by
-the error over ``k_a k_s,t``.  On non-redundant arms with unknown parameters use
-:class:`~qphybrid.laws.AdaptiveHybridImpedance`.
+error leaves an acceleration error on the rows; for a constant one, ``d_f`` on the normal row and
+``d_t`` on the tangent rows, the force integral still brings ``f`` to ``f_d`` (``ebar_f`` settles
+at ``-d_f / c_0`` instead of 0) and the tangent error settles at ``-d_t / (k_a k_s,t)``.  On
+non-redundant arms with unknown parameters use :class:`~qphybrid.laws.AdaptiveHybridImpedance`.
 
 Sampled time: ``ebar_f`` advances by ``dt`` times the error measured at the call (the first call
 uses ``ebar_f0``), as :class:`~qphybrid.laws.AdaptiveHybridImpedance`.
