@@ -129,7 +129,7 @@ class JointLimitBounds(Term):
         velocity_margin: how far below the velocity limits the rows aim (>= 0, less than the limit).
 
     After each :meth:`fill`, :attr:`lo` and :attr:`hi` hold the step's bounds of the joints in
-    :attr:`names`.
+    :attr:`names`; a term belongs to one QP (give each :class:`~qphybrid.HybridQP` its own).
     """
 
     name = "joint_limits"
