@@ -156,7 +156,8 @@ def distribute_load(
             they can).
         internal_force_target: a stacked internal wrench ``f*`` to add (null
             space of ``Q_s``); the answer is then ``Q^+ F_o + f*`` when no limit binds.
-        soft_constraints, weights: as in :class:`~qphybrid.qp.HybridQP`.
+        soft_constraints, weights: as in :class:`~qphybrid.qp.HybridQP` (its joint-limit rows are off:
+            they bound accelerations of a motion, and a load split is taken at one state).
 
     Raises:
         ParameterError: the assembly has no object or no grasp.
@@ -188,6 +189,7 @@ def distribute_load(
             torque_limits=torque_limits,
             soft_constraints=soft_c,
             weights=weights,
+            joint_limits=False,  # a split of the load at one state, not a motion: no joint-limit rows
         )
         return qp.solve(qa, va, command)  # the command as it is when run() is called
 
