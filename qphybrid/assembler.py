@@ -104,7 +104,7 @@ class Writer:
             else:
                 np.add(lo, shift, out=self.hl)
             return
-        k = self.shape.soft
+        k = self.Gz.shape[0] // 2
         if hi is not None and lo is not None:
             np.add(hi, shift, out=self.h[:k])
             np.negative(self.Gz[:k], out=self.Gz[k:])
@@ -117,25 +117,26 @@ class Writer:
             np.add(lo, shift, out=self.h)
             np.negative(self.h, out=self.h)
 
-    def _rows(self) -> Array:
-        return self.Gz[: self.shape.soft] if self.soft and self.Gz.shape[0] != self.shape.soft else self.Gz
+    def _rows(self, two_sided: bool) -> Array:
+        """The rows the mapping writes: all of them, or the first half of a soft two-sided limit."""
+        return self.Gz[: self.Gz.shape[0] // 2] if self.soft and two_sided else self.Gz
 
     def ineq_tau(self, L: Array | None, lo: Array | float | None, hi: Array | float | None) -> None:
         """``lo <= L tau <= hi`` (``L=None``: the identity, e.g. the torque box)."""
-        Gz = self._rows()
+        Gz = self._rows(lo is not None and hi is not None)
         shift = np.zeros(Gz.shape[0])
         self.elim.tau_rows(L, Gz, shift)
         self._bounds(lo, hi, shift)
 
     def ineq_lam(self, L: Array, lo: Array | float | None, hi: Array | float | None) -> None:
         """``lo <= L lam <= hi`` (``L`` is ``k x n_c``)."""
-        Gz = self._rows()
+        Gz = self._rows(lo is not None and hi is not None)
         Gz[:, self.elim.lam] = L
         self._bounds(lo, hi, 0.0)
 
     def ineq_qdd(self, L: Array, lo: Array | float | None, hi: Array | float | None) -> None:
         """``lo <= L qdd <= hi`` (``L`` is ``k x nv``)."""
-        Gz = self._rows()
+        Gz = self._rows(lo is not None and hi is not None)
         shift = np.zeros(Gz.shape[0])
         self.elim.qdd_rows(L, Gz, shift)
         self._bounds(lo, hi, shift)
@@ -244,8 +245,8 @@ class Layout:
             if sh.residual:  # the rows L z - e = b: -I on the residual columns, fixed
                 self.A[r_eq : r_eq + sh.residual, e] = -np.eye(sh.residual)
             if sh.soft:
-                for i in range(sh.ineq):  # g^T z - s <= h: one-sided rows with their slack
-                    self.G[r_in + i, s0 + i % sh.soft] = -1.0
+                for i in range(sh.ineq):  # g^T z - s <= h: one-sided rows with their slack (or the shared one)
+                    self.G[r_in + i, s0 + (0 if sh.shared else i % sh.soft)] = -1.0
                 self.hl[ineq] = -np.inf
                 self.soft_groups.append((term.name, slice(s0 - nz0, s0 - nz0 + sh.soft)))
             self.writers.append(w)

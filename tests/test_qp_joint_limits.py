@@ -115,7 +115,8 @@ def test_a_state_beyond_the_limits_solves_where_hard_rows_are_infeasible():
     cmd = Command(tau=np.zeros(7))
     sol = HybridQP(asm, torque_limits=5.0).solve(q, v, cmd)
     assert sol.status == "optimal" and np.all(np.abs(sol.tau) <= 5.0 + 1e-9)
-    assert sol.slacks["joint_limits"][3] > 1.0 and "arm/joint4" in sol.active_joint_limits
+    assert sol.slacks["joint_limits"].shape == (1,)  # one slack shared by the rows: the largest violation
+    assert sol.slacks["joint_limits"][0] > 1.0 and "arm/joint4" in sol.active_joint_limits
     assert sol.tau[3] == pytest.approx(-5.0)  # it brakes joint 4 as hard as the torque box allows
     assert sol.qdd[3] < 0.0
 

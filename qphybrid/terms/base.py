@@ -33,15 +33,18 @@ class Shape(NamedTuple):
 
     ``eq`` equality rows; ``ineq`` inequality rows; ``soft`` slack variables (0: hard rows;
     otherwise row ``i`` uses slack ``i mod soft``, so a two-sided soft limit of ``k`` rows
-    asks ``ineq=2k, soft=k``); ``residual`` residual variables ``e`` of a weighted
-    least-squares objective written as equalities ``L z - e = b`` (its weight then sits on
-    a constant diagonal of ``P``, which lets DAQP keep its factorization).
+    asks ``ineq=2k, soft=k``); ``shared``: every row uses the term's one slack (``soft=1``),
+    so the cost acts on the largest violation, a smaller problem than a slack per row;
+    ``residual`` residual variables ``e`` of a weighted least-squares objective written as
+    equalities ``L z - e = b`` (its weight then sits on a constant diagonal of ``P``, which
+    lets DAQP keep its factorization).
     """
 
     eq: int = 0
     ineq: int = 0
     soft: int = 0
     residual: int = 0
+    shared: bool = False
 
 
 class Term(ABC):

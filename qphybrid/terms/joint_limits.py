@@ -45,13 +45,14 @@ they are consistent, ``lo <= hi``, at every state within both limits.  Beyond a 
 not be (past ``q_max`` and faster than ``v_max``): there the position rows win and the joint's
 velocity rows are dropped for that step.
 
-Hard or soft: every row is **soft**, one slack per joint shared by its two sides, with the cost
-``w_l s + w_q s^2 / 2`` of the QP's soft limits (``docs/qp.md``).  A hard row could make the QP
+Hard or soft: every row is **soft**, all of them sharing one slack ``s`` (each row ``g^T z - s <=
+h``), with the cost ``w_l s + w_q s^2 / 2`` of the QP's soft limits (``docs/qp.md``): one extra
+variable instead of one per joint, since the QP only needs to know the largest violation.  A hard row could make the QP
 infeasible: the deceleration it asks may exceed what the torque box allows (a joint fast
 towards its limit, a heavy joint under gravity), the closure constraints couple the joints of
 a closed chain, and a state already beyond a limit asks for a return the torques may not give.
-The penalty is exact, so a row holds whenever its multiplier stays below ``w_l``: against soft
-tasks, torque targets and the posture it holds.  Against *hard* tasks it would give way, so
+The penalty is exact, so the rows hold whenever their multipliers sum to less than ``w_l``:
+against soft tasks, torque targets and the posture they hold.  Against *hard* tasks it would give way, so
 :class:`~qphybrid.HybridController` treats a hard-realization step that uses a joint-limit slack
 as infeasible and solves its soft realization instead: the tasks yield to the limits.
 
@@ -212,7 +213,7 @@ class JointLimitBounds(Term):
             self.L = np.zeros((self.size, qp.nv))
             self.L[np.arange(self.size), self.v_index] = 1.0
         self._tol = qp.active_tol
-        return Shape(ineq=2 * self.size, soft=self.size)
+        return Shape(ineq=2 * self.size, soft=1, shared=True) if self.size else Shape()
 
     def prepare(self, w: Writer) -> None:
         """The rows' coefficients, written once: ``qdd`` of arm joints maps onto ``z`` without a shift."""
