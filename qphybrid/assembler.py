@@ -146,6 +146,11 @@ class Writer:
 
         Only for rows the elimination maps without a shift (rows on the arms' accelerations).
         """
+        if self.soft and lo is not None and hi is not None:  # the coefficient rows stay as written
+            k = self.Gz.shape[0] // 2
+            self.h[:k] = hi
+            np.negative(lo, out=self.h[k:])
+            return
         self._bounds(lo, hi, 0.0)
 
     # ------------------------------------------------------------------ objectives
