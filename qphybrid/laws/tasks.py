@@ -361,6 +361,8 @@ class SampledStates:
     def __init__(self, who: str, initial: dict[str, Vector]) -> None:
         self.who = who
         self._initial = {k: np.array(v, dtype=float) for k, v in initial.items()}
+        for a in self._initial.values():
+            a.flags.writeable = False
         self._anchor: tuple[float, dict[str, Vector]] | None = None
         self._current: tuple[float, dict[str, Vector]] | None = None
 
@@ -375,7 +377,10 @@ class SampledStates:
         return None if self._current is None else self._current[0]
 
     def base(self, t: float) -> tuple[float | None, dict[str, Vector]]:
-        """``(dt, states)`` to advance from for a call at ``t``: ``dt`` is ``None`` on the first call."""
+        """``(dt, states)`` to advance from for a call at ``t``: ``dt`` is ``None`` on the first call.
+
+        The states are the kept, read-only arrays (compute new ones from them; do not edit them).
+        """
         cur = self._current
         if cur is not None and t < cur[0]:
             raise ParameterError(
@@ -385,13 +390,18 @@ class SampledStates:
         if cur is not None and t > cur[0]:
             self._anchor = cur
         if self._anchor is None:
-            return None, {k: v.copy() for k, v in self._initial.items()}
+            return None, self._initial
         t0, states = self._anchor
-        return t - t0, {k: v.copy() for k, v in states.items()}
+        return t - t0, states
 
     def accept(self, t: float, states: dict[str, Vector]) -> None:
-        """Keep ``states`` as the values after the call at ``t``."""
-        self._current = (t, {k: np.array(v, dtype=float) for k, v in states.items()})
+        """Keep ``states`` as the values after the call at ``t`` (copied, read-only)."""
+        kept = {}
+        for k, v in states.items():
+            a = np.array(v, dtype=float)
+            a.flags.writeable = False
+            kept[k] = a
+        self._current = (t, kept)
 
     def current(self) -> dict[str, Vector]:
         """The values after the last call (the initial values before the first); copies."""
