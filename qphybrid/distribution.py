@@ -155,7 +155,7 @@ def distribute_load(
     q: ArrayLike,
     v: ArrayLike | None = None,
     object_acceleration: ArrayLike | None = None,
-    torque_limits: float | ArrayLike | tuple[ArrayLike, ArrayLike] | None = None,
+    torque_limits: float | ArrayLike | dict[str, ArrayLike] | None = None,
     metric: str | LoadSharing = "pinv",
     solver: str | QPSolver = "daqp",
     *,
@@ -184,7 +184,8 @@ def distribute_load(
             they can).
         internal_force_target: a stacked internal wrench ``f*`` to add (null
             space of ``Q_s``); the answer is then ``Q^+ F_o + f*`` when no limit binds.
-        soft_constraints, weights: as in :class:`~qphybrid.qp.HybridQP`.
+        soft_constraints, weights: as in :class:`~qphybrid.qp.HybridQP` (its joint-limit rows are off:
+            they bound accelerations of a motion, and a load split is taken at one state).
         solver_options: passed to :func:`~qphybrid.solvers.get_solver` with a solver name
             (e.g. ``{"fallback": "quadprog"}``).
 
@@ -224,6 +225,7 @@ def distribute_load(
             torque_limits=torque_limits,
             soft_constraints=soft_c,
             weights=w,
+            joint_limits=False,  # a split of the load at one state, not a motion: no joint-limit rows
         )
 
     qp = build(soft)

@@ -41,9 +41,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from formulations._checks import torque_limits
 from formulations.assembly import Assembly
 from formulations.errors import ParameterError, ShapeError
-from qphybrid._checks import _limits_vector, _states, trusted
+from formulations.limits import JointLimits
+from qphybrid._checks import _states, trusted
 from qphybrid.assembler import Layout
 from qphybrid.command import (
     Command,
@@ -56,6 +58,7 @@ from qphybrid.command import (
 from qphybrid.context import StepContext
 from qphybrid.elimination import ELIMINATIONS, Elimination
 from qphybrid.load_sharing import LoadSharing, grasp_layout, torque_scale, wrench_weight
+from qphybrid.problem import INF
 from qphybrid.scaling import ColumnScaling
 from qphybrid.solvers import Problem, QPSolver, get_solver
 from qphybrid.tasks import (
@@ -71,6 +74,7 @@ from qphybrid.terms import (
     ConstraintConsistency,
     InternalForce,
     InternalForceLimit,
+    JointLimitBounds,
     MotionTask,
     Regularization,
     SurfaceForce,
@@ -82,6 +86,7 @@ from qphybrid.terms import (
 )
 from qphybrid.terms import FrictionPyramid as FrictionLimit
 from qphybrid.terms.motion import task_kind
+from qphybrid.threads import limit_by_default
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.intp]
@@ -105,6 +110,9 @@ __all__ = [
 ]
 
 
+_NO_JOINT_LIMITS = np.zeros(0, dtype=np.int8)
+
+
 class HybridQP:
     """The per-step QP for one assembly (see the module docstring and ``docs/qp.md``).
 
@@ -114,9 +122,10 @@ class HybridQP:
             ``"torque"``) or a :class:`~qphybrid.load_sharing.LoadSharing`.
         solver: a name from :func:`qphybrid.solvers.available_solvers` or a
             :class:`~qphybrid.solvers.QPSolver`; the object is kept for every step.
-        torque_limits: None (the arms' effort limits, symmetric), a scalar or
-            ``(n_act,)`` vector ``tau_max`` (symmetric), or a pair
-            ``(tau_min, tau_max)``.
+        torque_limits: None (the arms' effort limits, symmetric), or the one form of
+            :func:`formulations._checks.torque_limits`: a scalar or ``n_act`` bounds ``t``
+            (``-t <= tau <= t``; a tuple is a sequence like a list, never a box), or an
+            explicit box ``{"lower": ..., "upper": ...}`` / a ``2 x n_act`` array.
         weights: :class:`~qphybrid.command.Weights`.
         soft_constraints: :class:`~qphybrid.command.SoftConstraints`.
         baumgarte: ``(k_p, k_d)`` of the constraint stabilization (>= 0).
@@ -128,6 +137,10 @@ class HybridQP:
         active_tol: a torque within ``active_tol * (1 + |limit|)`` of a limit counts as active.
         solver_options: passed to :func:`~qphybrid.solvers.get_solver` when ``solver`` is a name.
         limits: extra :class:`~qphybrid.terms.Term` objects (e.g. new limits), added to every step.
+        joint_limits: the joints' position and velocity limits as soft acceleration bounds
+            (:class:`~qphybrid.terms.JointLimitBounds`): ``True`` (default: the assembly's own,
+            :meth:`~formulations.assembly.Assembly.joint_limits`), ``False``, a
+            :class:`~formulations.limits.JointLimits` table, or a ``JointLimitBounds``.
 
     Raises:
         ParameterError, ShapeError, UnknownNameError: bad options (checked here, once).
@@ -140,7 +153,7 @@ class HybridQP:
         *,
         load_sharing: str | LoadSharing = "pinv",
         solver: str | QPSolver = "daqp",
-        torque_limits: float | ArrayLike | tuple[ArrayLike, ArrayLike] | None = None,
+        torque_limits: float | ArrayLike | dict[str, ArrayLike] | None = None,
         weights: Weights | None = None,
         soft_constraints: SoftConstraints | None = None,
         baumgarte: tuple[float, float] = (0.0, 0.0),
@@ -148,9 +161,24 @@ class HybridQP:
         active_tol: float = 1e-6,
         solver_options: dict[str, Any] | None = None,
         limits: Sequence[Term] = (),
+        joint_limits: bool | JointLimits | JointLimitBounds = True,
     ) -> None:
         if not isinstance(assembly, Assembly):
             raise ParameterError(f"HybridQP needs a formulations.Assembly, got {type(assembly).__name__}")
+        limit_by_default()  # one BLAS thread for these small matrices (qphybrid.threads)
+        #: the constructor's keyword arguments (see :meth:`variant`)
+        self.options: dict[str, Any] = dict(
+            load_sharing=load_sharing,
+            solver=solver,
+            torque_limits=torque_limits,
+            weights=weights,
+            soft_constraints=soft_constraints,
+            baumgarte=baumgarte,
+            elimination=elimination,
+            active_tol=active_tol,
+            solver_options=solver_options,
+            limits=tuple(limits),
+        )
         self.assembly = assembly
         self.model = assembly.model
         self.weights = weights if weights is not None else Weights()
@@ -230,6 +258,10 @@ class HybridQP:
         # the terms every step has: the closure constraints, the limits
         self._constraints = ConstraintConsistency(kp, kd)
         self._limits: list[Term] = self._fixed_limits()
+        #: the joint-limit rows (None: off, or no joint has a limit)
+        self.joint_limits = self._joint_limit_term(joint_limits)
+        if self.joint_limits is not None:
+            self._limits.append(self.joint_limits)
         for term in limits:
             if not isinstance(term, Term):
                 raise ParameterError(f"limits must be qphybrid.terms.Term objects, got {type(term).__name__}")
@@ -259,22 +291,16 @@ class HybridQP:
         return names
 
     def _torque_limits(self, spec: Any) -> tuple[Array, Array]:
-        na = self.na
+        """The torque box from ``torque_limits`` (:func:`formulations._checks.torque_limits`; None: the arms' own)."""
         if spec is None:
             hi = self.assembly.effort_limits()
-            return -hi, hi.copy()
-        if isinstance(spec, tuple) and len(spec) == 2:
-            lo = _limits_vector(spec[0], na, "torque_limits[0] (tau_min)")
-            hi = _limits_vector(spec[1], na, "torque_limits[1] (tau_max)")
+            lo, hi = -hi, hi.copy()
         else:
-            hi = _limits_vector(spec, na, "torque_limits")
-            if np.any(hi <= 0):
-                raise ParameterError(f"symmetric torque_limits must be > 0, got {hi.tolist()}")
-            lo = -hi
+            lo, hi = torque_limits(spec, self.na, self.joint_names)
         if np.any(lo >= hi):
             bad = np.flatnonzero(lo >= hi).tolist()
             raise ParameterError(f"torque limits need tau_min < tau_max; violated at joints {bad}")
-        return lo, hi
+        return np.clip(lo, -INF, INF), np.clip(hi, -INF, INF)
 
     def _fixed_limits(self) -> list[Term]:
         """The limits of the options, in slack order: unilateral, friction, internal force, torques."""
@@ -295,6 +321,21 @@ class HybridQP:
                 out.append(limit)
         out.append(TorqueBox(self.tau_lo, self.tau_hi, soft=soft.torque_limits))
         return out
+
+    def _joint_limit_term(self, spec: Any) -> JointLimitBounds | None:
+        if spec is True:
+            term = JointLimitBounds(self.assembly.joint_limits())
+        elif spec is False or spec is None:
+            return None
+        elif isinstance(spec, JointLimits):
+            term = JointLimitBounds(spec)
+        elif isinstance(spec, JointLimitBounds):
+            term = spec
+        else:
+            raise ParameterError(
+                f"joint_limits must be True, False, a JointLimits or a JointLimitBounds, got {type(spec).__name__}"
+            )
+        return term if term.size else None
 
     # ------------------------------------------------------------------ the layout of a command
     def _layout(self, key: tuple[Any, ...], command: Command) -> Layout:
@@ -380,6 +421,7 @@ class HybridQP:
         qdd, tau, lam = self.elim.decode(x)
         active = (tau >= self._hi_active).astype(np.int8)
         active[tau <= self._lo_active] = -1
+        jl = self.joint_limits
         nz0 = lay.nz0
         return trusted(
             Solution,
@@ -391,6 +433,8 @@ class HybridQP:
             slacks={name: x[nz0 + sl.start : nz0 + sl.stop] for name, sl in lay.soft_groups},
             limit_active=active,
             joint_names=self.joint_names,
+            joint_limit_active=_NO_JOINT_LIMITS if jl is None else jl.active(qdd),
+            joint_limit_names=() if jl is None else jl.names,
             grasp_offsets=ctx.grasp_offsets,
             grasp_kinds=self.grasp_kinds,
             solve_time=res.solve_time,
@@ -401,6 +445,13 @@ class HybridQP:
             objective=res.obj,
             result=res,
         )
+
+    def variant(self, **changes: Any) -> HybridQP:
+        """A new QP on the same assembly with the same options but ``changes`` (e.g. ``elimination="none"``).
+
+        A solver given as an object is shared; pass ``solver=<name>`` for a fresh one.
+        """
+        return HybridQP(self.assembly, **{**self.options, **changes})
 
     # ------------------------------------------------------------------ inspection
     def constraint_terms(self, q: ArrayLike, v: ArrayLike) -> tuple[Array, Array]:

@@ -29,8 +29,8 @@ def validate_name(kind: str, value: str, valid: Sequence[str]) -> str:
     return value
 
 
-def check_out_dir(out_dir: str | os.PathLike[str]) -> Path:
-    """Create ``out_dir`` and check it is writable, else :class:`ScenarioError` saying so."""
+def check_out_dir(out_dir: str | os.PathLike[str], what: str = "output directory") -> Path:
+    """Create ``out_dir`` and check it is writable, else :class:`ScenarioError` saying so (``what`` names it)."""
     path = Path(out_dir)
     try:
         path.mkdir(parents=True, exist_ok=True)
@@ -38,7 +38,7 @@ def check_out_dir(out_dir: str | os.PathLike[str]) -> Path:
         probe.write_text("")
         probe.unlink()
     except OSError as exc:
-        raise ScenarioError(f"cannot write to output directory {str(path)!r}: {exc.strerror or exc}") from exc
+        raise ScenarioError(f"cannot write to {what} {str(path)!r}: {exc.strerror or exc}") from exc
     return path
 
 
@@ -67,6 +67,15 @@ def closed_loop(
         for f in observers:
             f(plant)
     return time.perf_counter() - t0
+
+
+def real_time_factor(history: Mapping[str, Array], wall_time: float) -> float:
+    """Simulated time over wall time of a closed loop (> 1: faster than real time), from its history's ``t``."""
+    t = np.asarray(history["t"])
+    if t.size == 0 or wall_time <= 0.0:
+        return float("nan")
+    dt = float(t[1] - t[0]) if t.size > 1 else 0.0
+    return (float(t[-1] - t[0]) + dt) / wall_time
 
 
 def rms(x: Array, axis: int = 0) -> Array:

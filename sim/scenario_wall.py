@@ -11,6 +11,10 @@ desired normal force, under each Part II law, realized by :class:`~qphybrid.Hybr
 - ``impedance``: :class:`~qphybrid.laws.AdaptiveHybridImpedance` (eqs 53-59) on an elastic wall
   ``f = k_e x_f`` (eq 18) with the same model mismatch.
 
+The rigid wall is bilateral, the seed's model (eq 9b: ``phi(p) = 0`` whatever the sign of the force,
+so the wall could pull the tip); the laws press with ``lambda_d > 0`` and never ask it to.  A
+one-sided wall is ``Contact(..., unilateral=True)`` (:mod:`sim.unilateral`).
+
 The seed gives no numbers; :data:`WALL` holds the ones chosen (printed by each run).
 """
 
@@ -25,10 +29,20 @@ import numpy as np
 from formulations.arms import planar_two_link
 from formulations.assembly import Arm, Assembly, Contact
 from formulations.surfaces import wall_x
-from sim.runlog import Array, check_out_dir, closed_loop, figure_setup, print_table, rms, validate_name
+from sim.options import StepLimit, check_duration, check_step, sliding_limit, tracking_limit
+from sim.runlog import (
+    Array,
+    check_out_dir,
+    closed_loop,
+    figure_setup,
+    print_table,
+    real_time_factor,
+    rms,
+    validate_name,
+)
 from sim.view.run import save_run, view_recorder
 
-__all__ = ["WALL", "WALL_LAWS", "run_wall", "view_assembly"]
+__all__ = ["WALL", "WALL_LAWS", "run_wall", "step_limits", "view_assembly"]
 
 #: The Part II laws of the wall scenario.
 WALL_LAWS: tuple[str, ...] = ("computed_torque", "robust_adaptive", "impedance")
@@ -98,6 +112,47 @@ def _build(law: str, solver: str) -> tuple[Any, Any, Any, np.ndarray]:
     return HybridController(nominal, ctl, solver=solver, torque_limits=WALL["tau_limit"]), true, ctl, q0
 
 
+def step_limits(law: str) -> dict[str, StepLimit]:
+    """The largest step each law run for ``law`` (one of :data:`WALL_LAWS` or ``"all"``) accepts.
+
+    - ``computed_torque``: the tangent error mode ``s^2 + k_v s + k_p`` (eq 32), its fastest root;
+    - ``robust_adaptive``, ``impedance``: the sliding variable ``x_ws`` decays at
+      ``k / lambda_min(E_t^T M_w E_t)`` (eqs 38-41, 55-57; ``M_w`` of the true arm at the start);
+    - ``impedance`` also on the plant's side: ``dt`` within ``Plant.safety`` (one half) of RK4's limit on
+      the elastic wall's mode, where the plant would warn (:meth:`sim.plant.Plant.check_step_size`).
+
+    Each closed-loop rate gives ``dt <= 1.5 / rate`` (:func:`sim.options.zoh_limit`).
+    """
+    from formulations.constraint_space import SingleArmConstraintSpace
+    from sim.plant import Plant
+    from sim.scenes import wall_q
+
+    laws = WALL_LAWS if law == "all" else (validate_name("law", law, ("all", *WALL_LAWS)),)
+    q0 = wall_q(WALL["a"], WALL["y_start"])
+    out: dict[str, StepLimit] = {}
+    for name in laws:
+        gains = WALL[name]
+        if name == "computed_torque":
+            out[name] = tracking_limit(name, gains["k_p"], gains["k_v"])
+            continue
+        true = _wall_assembly(WALL["theta_true"])
+        t = SingleArmConstraintSpace(true).terms(true.create_data(), q0, np.zeros(true.nv))
+        limit = sliding_limit(name, gains["k"], t.E_t.T @ t.M_w @ t.E_t, "M_w, tangent")
+        if name == "impedance":
+            elastic = _wall_assembly(WALL["theta_true"], stiffness=WALL["k_e"], damping=WALL["d_e"])
+            q_e = wall_q(WALL["a"] + WALL["lambda_d"] / WALL["k_e"], WALL["y_start"])
+            plant = Plant(elastic, 1e-3, check_stability=False, q0=q_e)
+            mode = plant.check_step_size(warn=False)
+            if mode is not None and plant.safety * mode.dt_max < limit.dt_max:
+                limit = StepLimit(
+                    plant.safety * mode.dt_max,
+                    f"law {name!r}: the plant's RK4 on the elastic wall ({mode.omega:.4g} rad/s) is stable for dt < "
+                    f"{mode.dt_max:.3g} s and the plant asks for half that, {plant.safety * mode.dt_max:.3g} s",
+                )
+        out[name] = limit
+    return out
+
+
 def _summary(name: str, H: dict[str, Array], tau_max: Array, wall_time: float) -> dict[str, str]:
     e = H["error"][:, 0]
     force = H["signals.force"]
@@ -114,6 +169,7 @@ def _summary(name: str, H: dict[str, Array], tau_max: Array, wall_time: float) -
         "limit steps": f"{int(H['limit_bound'].any(axis=1).sum())}",
         "solve/step [us]": f"{1e6 * np.mean(H['step_time']):.0f}",
         "wall [s]": f"{wall_time:.1f}",
+        "real-time factor": f"{real_time_factor(H, wall_time):.2f}",
     }
 
 
@@ -179,10 +235,12 @@ def run_wall(
 
     laws = WALL_LAWS if law == "all" else (validate_name("law", law, ("all", *WALL_LAWS)),)
     validate_name("solver", solver, available_solvers())
+    dt = check_step(dt, step_limits(law).values(), option="dt")
+    steps = check_duration(duration, dt, option="duration")
     out = check_out_dir(out_dir)
-    steps = round(duration / dt)
     print(
-        f"wall scenario: x = {WALL['a']} m, y_d(t) = {WALL['y0']} + {WALL['amplitude']} cos({WALL['omega']} t) m, "
+        f"wall scenario: rigid bilateral wall (seed eq 9b) x = {WALL['a']} m, "
+        f"y_d(t) = {WALL['y0']} + {WALL['amplitude']} cos({WALL['omega']} t) m, "
         f"start y = {WALL['y_start']} m, lambda_d = {WALL['lambda_d']} N, elastic wall k_e = {WALL['k_e']:g} N/m "
         f"(d_e = {WALL['d_e']} N s/m, impedance law), |tau| <= {WALL['tau_limit']} N m; "
         f"true Theta = {WALL['theta_true']}, nominal {WALL['theta_nominal']} (adaptive laws); "

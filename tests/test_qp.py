@@ -490,10 +490,12 @@ def test_free_arm_torque_target_is_exact_and_matches_forward_dynamics():
     q = rng.uniform(-1, 1, 7)
     v = rng.uniform(-1, 1, 7)
     tau_star = rng.uniform(-20, 20, 7)
-    sol = HybridQP(asm).solve(q, v, Command(tau=tau_star))
+    # joint limits off: these torques give the light wrist -3.6e4 rad/s^2, past its 3.14 rad/s in 62 us
+    sol = HybridQP(asm, joint_limits=False).solve(q, v, Command(tau=tau_star))
     np.testing.assert_allclose(sol.tau, tau_star, atol=1e-9)
     qdd_ref = pin.aba(asm.model, asm.create_data(), q, v, tau_star)
     np.testing.assert_allclose(sol.qdd, qdd_ref, atol=1e-8 * (1 + np.abs(qdd_ref).max()))
+    assert qdd_ref[6] < -3e4 and "arm/joint7" in HybridQP(asm).solve(q, v, Command(tau=tau_star)).active_joint_limits
 
 
 def test_arm_on_a_wall_torque_target_matches_constrained_dynamics():
@@ -719,3 +721,16 @@ def test_solution_reports_the_run():
     # a second step reuses the layout and the persistent solver, and gives the same answer
     again = qp.solve(q, v, cmd)
     np.testing.assert_allclose(again.tau, sol.tau, atol=1e-10)
+
+
+def test_torque_limits_take_one_form_a_tuple_is_per_joint_symmetric():
+    """Issue: a tuple of two on a 2-joint arm was read as the box [30, 40]; it is +-30, +-40 (one documented form)."""
+    asm = planar_two_link_on_wall()
+    qp = HybridQP(asm, torque_limits=(30.0, 40.0))
+    np.testing.assert_array_equal(qp.tau_lo, [-30.0, -40.0])
+    np.testing.assert_array_equal(qp.tau_hi, [30.0, 40.0])
+    np.testing.assert_array_equal(HybridQP(asm, torque_limits=[30.0, 40.0]).tau_hi, qp.tau_hi)
+    box = HybridQP(asm, torque_limits={"lower": [-10.0, -5.0], "upper": [30.0, 40.0]})
+    np.testing.assert_array_equal(box.tau_lo, [-10.0, -5.0])
+    with pytest.raises(ParameterError, match=r"symmetric torque_limits must be >= 0"):
+        HybridQP(asm, torque_limits=(-30.0, 40.0))

@@ -132,7 +132,8 @@ class DesiredVector:
         if callable(value):
             self._fun = value
         else:
-            self._const = as_vector(np.atleast_1d(np.asarray(value, dtype=float)), self.size, name)
+            self._const = as_vector(np.atleast_1d(np.array(value, dtype=float)), self.size, name)
+            self._const.flags.writeable = False
 
     @property
     def constant(self) -> Vector | None:
@@ -140,9 +141,9 @@ class DesiredVector:
         return None if self._const is None else self._const.copy()
 
     def __call__(self, t: float) -> Vector:
-        """The value at ``t`` (checked: shape ``(size,)``, finite)."""
+        """The value at ``t`` (checked: shape ``(size,)``, finite; a constant is one read-only array)."""
         if self._const is not None:
-            return self._const.copy()
+            return self._const
         assert self._fun is not None
         raw = self._fun(t)
         return as_vector(np.atleast_1d(np.asarray(raw, dtype=float)), self.size, f"{self.name}({t})")
@@ -182,10 +183,14 @@ class ConstantOrientation:
 
     def __init__(self, R: ArrayLike) -> None:
         self.R = _rotation(R, "R")
+        point = OrientationPoint(self.R.copy(), np.zeros(3), np.zeros(3))
+        for a in point:
+            a.flags.writeable = False
+        self._point = point
 
     def __call__(self, t: float) -> OrientationPoint:
-        """``(R, 0, 0)``."""
-        return OrientationPoint(self.R.copy(), np.zeros(3), np.zeros(3))
+        """``(R, 0, 0)`` (the same read-only arrays at every ``t``)."""
+        return self._point
 
 
 class AxisRotation:
@@ -356,6 +361,8 @@ class SampledStates:
     def __init__(self, who: str, initial: dict[str, Vector]) -> None:
         self.who = who
         self._initial = {k: np.array(v, dtype=float) for k, v in initial.items()}
+        for a in self._initial.values():
+            a.flags.writeable = False
         self._anchor: tuple[float, dict[str, Vector]] | None = None
         self._current: tuple[float, dict[str, Vector]] | None = None
 
@@ -370,7 +377,10 @@ class SampledStates:
         return None if self._current is None else self._current[0]
 
     def base(self, t: float) -> tuple[float | None, dict[str, Vector]]:
-        """``(dt, states)`` to advance from for a call at ``t``: ``dt`` is ``None`` on the first call."""
+        """``(dt, states)`` to advance from for a call at ``t``: ``dt`` is ``None`` on the first call.
+
+        The states are the kept, read-only arrays (compute new ones from them; do not edit them).
+        """
         cur = self._current
         if cur is not None and t < cur[0]:
             raise ParameterError(
@@ -380,13 +390,18 @@ class SampledStates:
         if cur is not None and t > cur[0]:
             self._anchor = cur
         if self._anchor is None:
-            return None, {k: v.copy() for k, v in self._initial.items()}
+            return None, self._initial
         t0, states = self._anchor
-        return t - t0, {k: v.copy() for k, v in states.items()}
+        return t - t0, states
 
     def accept(self, t: float, states: dict[str, Vector]) -> None:
-        """Keep ``states`` as the values after the call at ``t``."""
-        self._current = (t, {k: np.array(v, dtype=float) for k, v in states.items()})
+        """Keep ``states`` as the values after the call at ``t`` (copied, read-only)."""
+        kept = {}
+        for k, v in states.items():
+            a = np.array(v, dtype=float)
+            a.flags.writeable = False
+            kept[k] = a
+        self._current = (t, kept)
 
     def current(self) -> dict[str, Vector]:
         """The values after the last call (the initial values before the first); copies."""

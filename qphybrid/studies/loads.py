@@ -41,6 +41,7 @@ from typing import Any, Final, NamedTuple
 
 import numpy as np
 
+from formulations._checks import count
 from formulations.errors import ParameterError, QPHybridError, UnknownNameError
 from formulations.grasp import internal_force
 from qphybrid.distribution import distribute_load
@@ -265,9 +266,9 @@ def failure_summary(table: Any) -> list[str]:
     lines = [f"{len(failed)} of {len(table)} rows failed:"]
     reasons = failed["error"].map(failure_reason)
     groups = failed.assign(reason=reasons).groupby(["metric", "solver", "reason"], sort=True).size()
-    for (metric, solver, reason), count in groups.items():
+    for (metric, solver, reason), n_failed in groups.items():
         total = int(((table["metric"] == metric) & (table["solver"] == solver)).sum())
-        lines.append(f"  {count} of {total} {metric!r} rows with solver {solver!r}: {reason}")
+        lines.append(f"  {n_failed} of {total} {metric!r} rows with solver {solver!r}: {reason}")
     return lines
 
 
@@ -334,7 +335,7 @@ def load_study(name: str = "payload", *, n: int | None = None, **fixed: Any) -> 
 
 
 def _linspace(low: float, high: float, n: int) -> list[float]:
-    if n < 2:
+    if count(n, "n") < 2:
         raise ParameterError(f"a sweep needs at least 2 values, got n={n}")
     return [round(float(v), 12) for v in np.linspace(low, high, n)]
 

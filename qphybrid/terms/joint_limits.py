@@ -1,0 +1,263 @@
+r"""Joint position and velocity limits as acceleration bounds over a horizon: :class:`JointLimitBounds`.
+
+The QP decides accelerations, so a limit on ``q`` or ``qd`` becomes a bound on ``qdd`` computed
+each step from the measured ``(q, v)`` (the idea of TSID's ``TaskJointPosVelAccBounds``; the form
+here is our own).  One row per limited joint ``k``, ``lo_k <= qdd_k <= hi_k``, on the ``qdd`` block.
+
+Two horizons: ``h`` (position, default 0.05 s) and ``h_v`` (velocity, default 0.01 s, ``h_v <= h``),
+and margins ``m`` (default 1e-3 rad or m) and ``m_v`` (0.01 rad/s or m/s): the position rows aim at
+``[q_min + m, q_max - m]``, written ``q_min``, ``q_max`` below, and the velocity rows at ``v_max -
+m_v``, written ``v_max``.
+
+Velocity: ``|v + h_v qdd| <= v_max``.  Where it binds, ``v' = (v_max - v) / h_v``: the speed
+tends to ``v_max`` without crossing it (sampled with a zero-order hold of period ``dt``: for
+``dt <= h_v``).
+
+Position: near a limit the speed towards it is capped by the distance, ``v <= e / h`` with ``e =
+q_max - q``, and that cap is tracked like the velocity limit, with time constant ``h_v`` and its
+own rate of change ``d/dt (e / h) = -v / h``:
+
+    qdd <= -v / h + (e / h - v) / h_v = (q_max - q - (h + h_v) v) / (h h_v),
+
+and ``qdd >= (q_min - q - (h + h_v) v) / (h h_v)`` for the lower limit.  Derivation of what it
+guarantees: with ``s = e / h - v``, the row gives ``s' = -v / h - qdd >= -s / h_v``, so ``s >= 0``
+holds for ever once it holds (whatever the command); and then ``e' = -v >= -e / h`` gives ``e(t)
+>= e_0 exp(-t / h) > 0``: the joint never reaches its limit.  Where the row binds, ``e'' + (1/h
++ 1/h_v) e' + e / (h h_v) = 0``, two real poles ``-1/h`` and ``-1/h_v``: ``e(t) = A exp(-t/h) + B
+exp(-t/h_v)``, an approach without overshoot.  On the cap (``s = 0``) the row asks the
+deceleration ``v / h <= v_max / h``: take ``h >= v_max / a_brake`` for a joint that brakes at
+``a_brake``.  Far from the limit the row is loose: at rest ``e / (h h_v)``, 2000 rad/s^2 per radian
+of distance with the defaults.  Sampled with a zero-order hold of period ``dt <= h_v / 2`` the
+same argument gives ``s_{n+1} >= s_n / 4 >= 0`` and ``e_{n+1} >= e_n / 2 > 0``.  With ``h_v = h``
+the row is ``(e - 2 h v) / h^2``, a critically damped approach; TSID's ``2 (e - h v) / h^2`` has
+damping ``1/sqrt(2)`` and overshoots when it binds in continuous time (TSID takes ``h`` as one
+control period and adds a viability bound).
+
+The margins cover what the QP's model does not see: the plant integrates the nonlinear
+dynamics within a step (the held torque, not the held acceleration), and an acceleration error
+``da`` of the nominal model moves a binding row's rest point ``da h h_v`` past its aim (5e-4 rad
+per rad/s^2 with the defaults), and a binding velocity row's by ``da h_v`` (0.01 rad/s per
+rad/s^2).  The held torque of a fast arm does that: within a 1 ms step the acceleration drifts by
+``dt qddd / 2``, about 0.1 rad/s^2 for a Panda's elbow at full speed.
+
+The two are combined as ``hi = min(position, velocity)``, ``lo = max(...)``.  For ``h_v <= h``
+they are consistent, ``lo <= hi``, at every state within both limits.  Beyond a limit they may
+not be (past ``q_max`` and faster than ``v_max``): there the position rows win and the joint's
+velocity rows are dropped for that step.
+
+Hard or soft: every row is **soft**, all of them sharing one slack ``s`` (each row ``g^T z - s <=
+h``), with the cost ``w_l s + w_q s^2 / 2`` of the QP's soft limits (``docs/qp.md``): one extra
+variable instead of one per joint, since the QP only needs to know the largest violation.  A hard row could make the QP
+infeasible: the deceleration it asks may exceed what the torque box allows (a joint fast
+towards its limit, a heavy joint under gravity), the closure constraints couple the joints of
+a closed chain, and a state already beyond a limit asks for a return the torques may not give.
+The penalty is exact, so the rows hold whenever their multipliers sum to less than ``w_l``:
+against soft tasks, torque targets and the posture they hold.  Against *hard* tasks it would give way, so
+:class:`~qphybrid.HybridController` treats a hard-realization step that uses a joint-limit slack
+as infeasible and solves its soft realization instead: the tasks yield to the limits.
+
+Continuous joints and infinite limits give no position row; a joint with neither a position nor
+a velocity limit has no row.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from formulations._checks import finite, positive
+from formulations.errors import ParameterError, ShapeError
+from formulations.limits import JointLimits
+from qphybrid.terms.base import Shape, Term
+
+if TYPE_CHECKING:
+    from qphybrid.assembler import Writer
+    from qphybrid.command import Command
+    from qphybrid.context import StepContext
+    from qphybrid.qp import HybridQP
+
+Array = NDArray[np.float64]
+
+__all__ = [
+    "DEFAULT_HORIZON",
+    "DEFAULT_MARGIN",
+    "DEFAULT_VELOCITY_HORIZON",
+    "DEFAULT_VELOCITY_MARGIN",
+    "JointLimitBounds",
+]
+
+#: A bound this large stands for no bound [rad/s^2 or m/s^2].
+OPEN = 1e20
+#: The default position horizon ``h`` [s]: near a limit the speed towards it is at most distance / ``h``.
+DEFAULT_HORIZON = 0.05
+#: The default velocity horizon ``h_v`` [s]: at least the control period, at most ``h``.
+DEFAULT_VELOCITY_HORIZON = 0.01
+#: The default margin [rad or m] inside the position limits that the rows aim at.
+DEFAULT_MARGIN = 1e-3
+#: The default margin [rad/s or m/s] below the velocity limits.
+DEFAULT_VELOCITY_MARGIN = 1e-2
+
+
+def _horizon(value: ArrayLike, n: int, name: str) -> Array:
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        arr = np.full(n, finite(float(arr), name))
+    elif arr.shape != (n,):
+        raise ShapeError(f"{name} must be a scalar or have {n} entries (one per joint), got shape {arr.shape}")
+    if not np.all(np.isfinite(arr) & (arr > 0)):
+        raise ParameterError(f"{name} must be finite and > 0 [s], got {arr.tolist()}")
+    return arr
+
+
+def _as_slice(index: NDArray[np.intp]) -> slice | NDArray[np.intp]:
+    """``index`` as a slice when it is a run ``k0, k0 + 1, ...``, else itself."""
+    if index.size and np.array_equal(index, np.arange(index[0], index[0] + index.size)):
+        return slice(int(index[0]), int(index[0]) + index.size)
+    return index
+
+
+class JointLimitBounds(Term):
+    """Position and velocity limits as soft acceleration bounds on the arm joints (module docstring).
+
+    Args:
+        limits: the joints and their limits, e.g. :meth:`formulations.assembly.Assembly.joint_limits`.
+        horizon: the position horizon ``h`` [s], a scalar or one per joint.
+        velocity_horizon: ``h_v`` [s], at most ``h`` (the rows are then consistent at every
+            state within the limits) and at least twice the control period.
+        margin: how far inside the position limits the rows aim (>= 0, less than half a range).
+        velocity_margin: how far below the velocity limits the rows aim (>= 0, less than the limit).
+
+    After each :meth:`fill`, :attr:`lo` and :attr:`hi` hold the step's bounds of the joints in
+    :attr:`names`; a term belongs to one QP (give each :class:`~qphybrid.HybridQP` its own).
+    """
+
+    name = "joint_limits"
+
+    def __init__(
+        self,
+        limits: JointLimits,
+        *,
+        horizon: ArrayLike = DEFAULT_HORIZON,
+        velocity_horizon: ArrayLike = DEFAULT_VELOCITY_HORIZON,
+        margin: float = DEFAULT_MARGIN,
+        velocity_margin: float = DEFAULT_VELOCITY_MARGIN,
+    ) -> None:
+        if not isinstance(limits, JointLimits):
+            raise ParameterError(
+                f"JointLimitBounds needs a formulations.limits.JointLimits, got {type(limits).__name__}"
+            )
+        n_all = len(limits)
+        h = _horizon(horizon, n_all, "joint limit horizon")
+        hv = _horizon(velocity_horizon, n_all, "joint limit velocity_horizon")
+        if np.any(hv > h):
+            bad = [limits.names[k] for k in np.flatnonzero(hv > h)]
+            raise ParameterError(
+                f"joint limit velocity_horizon must be <= horizon (consistent rows inside the limits); at {bad}"
+            )
+        has_q = limits.q_index >= 0
+        bounded = (has_q & (np.isfinite(limits.lower) | np.isfinite(limits.upper))) | np.isfinite(limits.velocity)
+        keep = np.flatnonzero(bounded)
+        #: the limited joints (those with a row), their indices in ``v`` and ``q`` (-1: no position)
+        self.names = tuple(limits.names[k] for k in keep)
+        self.v_index = limits.v_index[keep]
+        self.q_index = np.where(has_q[keep], limits.q_index[keep], -1)
+        m = positive(margin, "joint limit margin", strict=False)
+        lower, upper = limits.lower[keep], limits.upper[keep]
+        narrow = has_q[keep] & (upper - lower <= 2.0 * m)
+        if narrow.any():
+            bad = [limits.names[k] for k, n in zip(keep, narrow, strict=True) if n]
+            raise ParameterError(f"joint limit margin {m} leaves no range at {bad}")
+        #: the bounds the position rows aim at (the limits moved inwards by ``margin``)
+        self.lower = np.where(has_q[keep], lower + m, -np.inf)
+        self.upper = np.where(has_q[keep], upper - m, np.inf)
+        self.margin = m
+        m_v = positive(velocity_margin, "joint limit velocity_margin", strict=False)
+        slow = limits.velocity[keep] <= m_v
+        if slow.any():
+            bad = [limits.names[k] for k, n in zip(keep, slow, strict=True) if n]
+            raise ParameterError(f"joint limit velocity_margin {m_v} is not below the velocity limit at {bad}")
+        #: the speeds the velocity rows aim at (the limits less ``velocity_margin``)
+        self.velocity = limits.velocity[keep] - m_v
+        self.horizon, self.velocity_horizon = h[keep], hv[keep]
+        # the four bounds [position hi; position lo; velocity hi; velocity lo] are C0 + Cx x + Cv v
+        hh, hs, hv_k = self.horizon * self.velocity_horizon, self.horizon + self.velocity_horizon, hv[keep]
+        self._C0 = np.array([self.upper / hh, self.lower / hh, self.velocity / hv_k, -self.velocity / hv_k])
+        self._Cx = np.where(has_q[keep], -1.0 / hh, 0.0)  # joints with no position: no position term
+        self._Cv = np.array([-hs / hh, -hs / hh, -1.0 / hv_k, -1.0 / hv_k])
+        self._qx = np.where(has_q[keep], limits.q_index[keep], 0)
+        # the usual layout: the limited joints are v[k0:k0+n] and q[j0:j0+n] (slices, no gather)
+        self._vs: slice | NDArray[np.intp] = _as_slice(self.v_index)
+        self._qs: slice | NDArray[np.intp] = _as_slice(self._qx)
+        C0 = self._C0
+        #: some side of some row has no bound (a one-sided position limit and no velocity limit)
+        self._open = bool(np.any(np.isinf(C0[0]) & np.isinf(C0[2])) or np.any(np.isinf(C0[1]) & np.isinf(C0[3])))
+        self._B = np.zeros((4, keep.size))
+        self._tmp = np.zeros(keep.size)
+        self._tol = 0.0
+        self.lo = np.full(keep.size, -np.inf)
+        self.hi = np.full(keep.size, np.inf)
+        self._lo_t, self._hi_t = self.lo.copy(), self.hi.copy()
+        self.L: Array = np.zeros((0, 0))
+
+    @property
+    def size(self) -> int:
+        """The number of limited joints (rows)."""
+        return len(self.names)
+
+    def shape(self, qp: HybridQP, command: Command) -> Shape:
+        if self.L.shape != (self.size, qp.nv):
+            if self.size and int(self.v_index.max()) >= qp.nv:
+                raise ShapeError(f"joint limits index v up to {int(self.v_index.max())}, the QP has nv={qp.nv}")
+            self.L = np.zeros((self.size, qp.nv))
+            self.L[np.arange(self.size), self.v_index] = 1.0
+        self._tol = qp.active_tol
+        return Shape(ineq=2 * self.size, soft=1, shared=True) if self.size else Shape()
+
+    def prepare(self, w: Writer) -> None:
+        """The rows' coefficients, written once: ``qdd`` of arm joints maps onto ``z`` without a shift."""
+        w.ineq_qdd(self.L, -np.inf, np.inf)
+
+    def bounds(self, q: Array, v: Array) -> tuple[Array, Array]:
+        """``(lo, hi)`` of the limited joints at the full state ``(q, v)`` (the rows of the module docstring).
+
+        The tighter of the position and velocity bounds on each side; the position bounds alone
+        where the two disagree (only beyond a limit).  Kept in :attr:`lo`, :attr:`hi` (overwritten
+        by the next call).
+        """
+        B, tmp = self._B, self._tmp
+        np.multiply(self._Cv, v[self._vs], out=B)
+        B += self._C0
+        np.multiply(self._Cx, q[self._qs], out=tmp)
+        B[:2] += tmp
+        hi = np.minimum(B[0], B[2], out=self.hi)
+        lo = np.maximum(B[1], B[3], out=self.lo)
+        clash = lo > hi
+        if clash.any():
+            hi[clash], lo[clash] = B[0, clash], B[1, clash]
+        if self._open:  # finite stand-ins for the open sides (never active), for the thresholds below
+            np.clip(hi, -OPEN, OPEN, out=hi)
+            np.clip(lo, -OPEN, OPEN, out=lo)
+        return lo, hi
+
+    def fill(self, w: Writer, ctx: StepContext, command: Command) -> None:
+        lo, hi = self.bounds(ctx.q, ctx.v)
+        w.ineq_sides(lo, hi)
+        # the thresholds of active(): at a bound to within tol (1 + |bound|)
+        tol = self._tol
+        np.multiply(np.abs(hi), -tol, out=self._hi_t)
+        self._hi_t += hi - tol
+        np.multiply(np.abs(lo), tol, out=self._lo_t)
+        self._lo_t += lo + tol
+
+    def active(self, qdd: Array, tol: float | None = None) -> NDArray[np.int8]:
+        """Per limited joint: ``+1`` where ``qdd`` is at (or past) its upper bound, ``-1`` at its lower, else 0.
+
+        Within ``tol (1 + |bound|)`` of the bound (default: the QP's ``active_tol``).
+        """
+        a = qdd[self._vs]
+        if tol is None:
+            return np.subtract(a >= self._hi_t, a <= self._lo_t, dtype=np.int8)
+        up = a >= self.hi - tol * (1.0 + np.abs(self.hi))
+        return np.subtract(up, a <= self.lo + tol * (1.0 + np.abs(self.lo)), dtype=np.int8)
