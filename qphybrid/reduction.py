@@ -39,7 +39,7 @@ The reduction costs an SVD of ``A`` per solve: it is for studies and one-off pro
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, cast
 
 import numpy as np
@@ -294,6 +294,7 @@ class ReducedSolver(QPSolver):
         self.inner = inner
         #: solve :func:`relax` ``(problem, relaxation)`` instead of the problem given (0: the problem itself)
         self.relaxation = 0.0
+        self._answered_by = inner.name
         #: the condition number of the scaled reduced Hessian of the last solve (nan before any)
         self.condition = float("nan")
         #: the last :class:`Reduction`
@@ -303,7 +304,10 @@ class ReducedSolver(QPSolver):
         """As :meth:`QPSolver.solve`, on :func:`relax` ``(problem, relaxation)`` when :attr:`relaxation` > 0."""
         if self.relaxation > 0.0 and isinstance(problem, Problem):
             problem = relax(problem, self.relaxation)
-        return super().solve(problem, warm_start)
+        res = super().solve(problem, warm_start)
+        if self._answered_by != res.solver:  # a fallback behind the inner solver answered
+            res = replace(res, solver=self._answered_by)
+        return res
 
     def _objective_scale(self) -> float:
         """:data:`GAP_SCALE` in the original objective's units (``s^2`` of the last reduction times it)."""
@@ -329,6 +333,7 @@ class ReducedSolver(QPSolver):
                 status=exc.status,
                 x=None if exc.x is None else red.x(np.asarray(exc.x)),
             ) from exc
+        self._answered_by = res.solver
         self.condition = kkt_condition(red.P_u, G_u[keep], res.z)
         x = red.x(res.x)
         z_rows = np.zeros(red.G_w.shape[0])

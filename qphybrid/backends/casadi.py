@@ -39,7 +39,7 @@ def _casadi_options(plugin: str) -> dict[str, Any]:
         "osqp": {"osqp": {"verbose": False, "eps_abs": 1e-9, "eps_rel": 1e-9, "polishing": True, "max_iter": 200000}},
         # CasADi's ProxQP interface cannot ask for the duality-gap check (see ProxqpSolver): at eps_abs 1e-9 its
         # duals fail complementarity on one load distribution in ten, at 1e-12 on none of them
-        "proxqp": {"proxqp": {"verbose": False, "eps_abs": 1e-12, "eps_rel": 0.0, "max_iter": 100000}},
+        "proxqp": {"proxqp": {"verbose": False, "eps_abs": 1e-12, "eps_rel": 0.0, "max_iter": 10000}},
         # HiGHS's QP solver adds a proximal term (1e-7) that moves the solution by as much: off
         "highs": {"highs": {"output_flag": False, "qp_regularization_value": 0.0}},
         "qrqp": {"print_iter": False, "print_header": False, "print_info": False, "print_lincomb": False},

@@ -18,7 +18,9 @@ class ProxqpSolver(QPSolver):
     Defaults ``eps_abs=1e-9``, ``eps_rel=0`` (ProxQP's own default, 1e-3, is too
     loose for a controller), and the duality gap checked to the same tolerance
     (``check_duality_gap``: without it ProxQP stops with duals whose complementarity
-    is off by up to 1e-5, which the KKT check then refuses); options are
+    is off by up to 1e-5, which the KKT check then refuses), and at most 1000
+    outer iterations (these problems converge in tens; on an infeasible one, for
+    which ProxQP reports no infeasibility here, 10000 took 17 s); options are
     ``qp.settings`` attributes.
     """
 
@@ -26,7 +28,7 @@ class ProxqpSolver(QPSolver):
         opts = {
             "eps_abs": 1e-9,
             "eps_rel": 0.0,
-            "max_iter": 10000,
+            "max_iter": 1000,  # on an infeasible problem 10000 outer iterations run 10^7 inner ones (17 s)
             "check_duality_gap": True,
             "eps_duality_gap_abs": 1e-9,
             "eps_duality_gap_rel": 0.0,
