@@ -184,11 +184,31 @@ def _bench(args: argparse.Namespace) -> int:
         lines, ratio = qp_report(solvers=not args.daqp_only)
         show(lines)
         worst["qp"] = ratio / QP_TARGET
+    wrong = 0
+    if what == "solvers" or (what == "all" and not args.quick):
+        from sim.bench_solvers import report as agreement
+
+        lines, wrong = agreement(args.holds, args.seed)
+        show(lines)
     if worst:
         summary = ", ".join(f"{k} {v:.2f}" for k, v in worst.items())
         verdict = "within" if max(worst.values()) <= 1.0 else "ABOVE"
         print(f"{verdict} the targets (worst ratio/target {max(worst.values()):.2f}; ratio / target: {summary})")
+    if wrong:
+        print(f"qphybrid bench: {wrong} wrong answers in the solver agreement", file=sys.stderr)
+        return 1
     return 0
+
+
+def _positive_int(text: str) -> int:
+    """A positive integer option (``--holds``)."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return n
 
 
 class _OneLineParser(argparse.ArgumentParser):
@@ -208,19 +228,26 @@ def build_parser() -> argparse.ArgumentParser:
     info.set_defaults(func=_info)
     bench = sub.add_parser(
         "bench",
-        help="time the plant, the controller step, the closed loop and the scaling against floors (ratios)",
-        description="Speed as ratios against floors measured in the same run (sim.bench, sim.bench_steps).",
+        help="time the plant, the controller step, the closed loop and the scaling against floors (ratios); "
+        "check every solver's load distributions",
+        description="Speed as ratios against floors measured in the same run (sim.bench, sim.bench_steps); "
+        "the solvers' agreement with an independent optimum (sim.bench_solvers).",
     )
     bench.add_argument(
         "what",
         nargs="?",
-        choices=("all", "plant", "controller", "loop", "scaling", "blas", "qp"),
+        choices=("all", "plant", "controller", "loop", "scaling", "blas", "qp", "solvers"),
         default="all",
         help="all (default), plant, controller (every scenario's step), loop (closed loop), scaling (1-6 arms), "
-        "blas (threads), qp (the QP alone, per solver and elimination)",
+        "blas (threads), qp (the QP alone, per solver and elimination), solvers (every solver's load "
+        "distributions against an independent optimum: right, failed loudly, wrong)",
     )
     bench.add_argument("--daqp-only", action="store_true", help="qp: skip the per-solver table")
-    bench.add_argument("--quick", action="store_true", help="all: only the cooperative controller scenario")
+    bench.add_argument(
+        "--quick", action="store_true", help="all: only the cooperative controller scenario, no solver agreement"
+    )
+    bench.add_argument("--holds", type=_positive_int, default=100, help="solvers: random static holds (default 100)")
+    bench.add_argument("--seed", type=int, default=0, help="solvers: seed of the random holds (default 0)")
     bench.set_defaults(func=_bench)
     _add_study_parser(sub)
     from sim.reproduce_part1 import register as register_reproduce

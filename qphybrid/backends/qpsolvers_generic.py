@@ -11,6 +11,16 @@ from numpy.typing import NDArray
 from qphybrid.backends.base import QPSolver, silenced
 from qphybrid.problem import INF, Problem, WarmStart, _Raw
 
+#: Settings that make a backend solve the per-step QPs: Clarabel without its own Ruiz equilibration (the QP
+#: layer scales its problems before they reach a solver, :mod:`qphybrid.scaling` and
+#: :mod:`qphybrid.reduction`; equilibrating them again stalls Clarabel at "InsufficientProgress" on the
+#: torque metric's closed-loop QPs, which it solves to 1e-10 without).
+_DEFAULTS: dict[str, dict[str, Any]] = {"clarabel": {"equilibrate_enable": False}}
+
+#: Statuses of a backend whose point the KKT check may still accept (the backend stopped just short of its
+#: own tolerances): Clarabel's "AlmostSolved".
+_NEARLY_OPTIMAL: dict[str, tuple[str, ...]] = {"clarabel": ("SolverStatus.AlmostSolved", "AlmostSolved")}
+
 # --------------------------------------------------------------------------- any qpsolvers backend
 
 
@@ -19,11 +29,12 @@ class QpsolversSolver(QPSolver):
 
     Two-sided rows are passed as ``[G; -G]``.  No persistent workspace (those
     backends' Python APIs have none); warm start through ``initvals`` where
-    qpsolvers supports it.
+    qpsolvers supports it.  A point the backend reports as nearly optimal
+    (Clarabel's ``AlmostSolved``) goes to the KKT check instead of being refused.
     """
 
     def __init__(self, name: str, **options: Any) -> None:
-        super().__init__(name, **options)
+        super().__init__(name, **{**_DEFAULTS.get(name, {}), **options})
         import qpsolvers
 
         self._qpsolvers = qpsolvers
@@ -51,8 +62,11 @@ class QpsolversSolver(QPSolver):
         with silenced(), warnings.catch_warnings():
             warnings.simplefilter("ignore")  # qpsolvers' dense-to-sparse conversion notes
             sol = qps.solve_problem(qp, solver=self.name, initvals=None if warm is None else warm.x, **self.options)
-        if sol is None or not sol.found or sol.x is None:
-            status = "not found" if sol is None else f"found={sol.found}"
+        extra = "" if sol is None else str(getattr(sol, "extras", {}).get("status", ""))
+        # a point the backend calls nearly optimal is handed to the KKT check, which decides
+        usable = sol is not None and sol.x is not None and (sol.found or extra in _NEARLY_OPTIMAL.get(self.name, ()))
+        if not usable:
+            status = "not found" if sol is None else f"found={sol.found}" + (f" ({extra})" if extra else "")
             return _Raw(None, None, None, None, False, status, None)
         z = None
         if problem.m_in and sol.z is not None:  # no duals: the KKT check estimates them
@@ -63,4 +77,4 @@ class QpsolversSolver(QPSolver):
                 z[lower_rows] -= zz[up_rows.size :]
         y = None if (sol.y is None or not problem.m_eq) else np.asarray(sol.y, dtype=float)
         zb = None if (sol.z_box is None or not problem.has_bounds) else np.asarray(sol.z_box, dtype=float)
-        return _Raw(np.asarray(sol.x, dtype=float), y, z, zb, True, "found", None)
+        return _Raw(np.asarray(sol.x, dtype=float), y, z, zb, True, "found" if sol.found else extra, None)
