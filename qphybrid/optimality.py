@@ -30,6 +30,10 @@ from qphybrid.problem import _MAX, INF, Array, Problem
 
 _MIN = np.minimum.reduce
 
+#: A row within this of its side, relative to ``1 + max |row value|`` (as :meth:`Problem.violation`), is on it:
+#: its gap is round-off, whatever its dual.
+ON_SIDE = 1e-10
+
 __all__ = ["KKT", "estimate_duals", "kkt_residuals", "stacked_check"]
 
 
@@ -135,11 +139,12 @@ def kkt_residuals(
     - stationarity: ``max |P x + q + C^T d|`` over ``max(|P x|, |q|, |C^T d|)``, the largest of
       the terms that must cancel;
     - dual feasibility: the largest wrong-sign dual over the largest dual;
-    - complementarity: ``sum |d_i| gap_i`` (``gap_i`` the distance to the side ``d_i`` pushes
-      against: the duality gap, what the point can lose in objective) over the size of the
-      objective's terms, ``max(|x^T P x|, |q^T x|)`` (at a stationary point ``d^T C x``, the
-      duals' part, equals ``-(x^T P x + q^T x)``), or ``problem.objective_scale`` or ``scale``
-      if larger (for an optimum at ``x = 0`` with ``q = 0``, where both terms vanish).
+    - complementarity: ``sum |d_i| gap_i`` over the inequality rows (``gap_i`` the distance to
+      the side ``d_i`` pushes against: the duality gap, what the point can lose in objective)
+      beyond :data:`ON_SIDE` (round-off), over the size of the objective's terms,
+      ``max(|x^T P x|, |q^T x|)`` (at a stationary point the duals' part ``d^T C x`` is
+      ``-(x^T P x + q^T x)``), or ``problem.objective_scale`` or ``scale`` if larger (for an
+      optimum at ``x = 0`` with ``q = 0``, where both terms vanish).
     """
     C, lo, hi, _ = _rows(problem)
     has_box = problem.has_bounds
@@ -165,10 +170,14 @@ def kkt_residuals(
     if not d.size and d_box is None:
         return KKT(stat, 0.0, 0.0), bool(missing)
     r = C @ x
-    wrong, gap, d_max = _sides(d, r, lo, hi)
+    m_in = problem.m_in  # complementarity and signs on the inequality rows; equality rows are always active
+    floor = ON_SIDE * (1.0 + float(_MAX(np.abs(r))) if r.size else 1.0)
+    wrong, gap, d_max = _sides(d[:m_in], r[:m_in], lo[:m_in], hi[:m_in], floor)
+    if problem.m_eq:
+        d_max = max(d_max, float(_MAX(np.abs(d[m_in:]))))
     if d_box is not None:
         lb, ub = _bounds(problem)
-        wrong_b, gap_b, db_max = _sides(d_box, x, lb, ub)
+        wrong_b, gap_b, db_max = _sides(d_box, x, lb, ub, ON_SIDE * (1.0 + float(_MAX(np.abs(x)))))
         wrong, gap, d_max = max(wrong, wrong_b), gap + gap_b, max(d_max, db_max)
     size = max(abs(float(x @ Px)), abs(float(problem.q @ x)), problem.objective_scale or 0.0, scale)
     return (
@@ -177,8 +186,11 @@ def kkt_residuals(
     )
 
 
-def _sides(d: Array, r: Array, lo: Array, hi: Array) -> tuple[float, float, float]:
-    """``(largest wrong-sign dual, sum |d_i| gap_i, max |d|)`` of rows ``lo <= r <= hi`` with duals ``d``."""
+def _sides(d: Array, r: Array, lo: Array, hi: Array, floor: float) -> tuple[float, float, float]:
+    """``(largest wrong-sign dual, sum |d_i| gap_i, max |d|)`` of rows ``lo <= r <= hi`` with duals ``d``.
+
+    A gap below ``floor`` counts as none (the row is on its side).
+    """
     if not d.size:
         return 0.0, 0.0, 0.0
     up = np.maximum(d, 0.0)
@@ -186,8 +198,8 @@ def _sides(d: Array, r: Array, lo: Array, hi: Array) -> tuple[float, float, floa
     no_hi = hi >= INF
     no_lo = lo <= -INF
     wrong = max(_MAX(np.where(no_hi, up, 0.0)), _MAX(np.where(no_lo, down, 0.0)))
-    gap_hi = np.where(no_hi, 0.0, np.abs(np.where(no_hi, 0.0, hi) - r))
-    gap_lo = np.where(no_lo, 0.0, np.abs(r - np.where(no_lo, 0.0, lo)))
+    gap_hi = np.where(no_hi, 0.0, np.maximum(np.abs(np.where(no_hi, 0.0, hi) - r) - floor, 0.0))
+    gap_lo = np.where(no_lo, 0.0, np.maximum(np.abs(r - np.where(no_lo, 0.0, lo)) - floor, 0.0))
     return float(wrong), float(up @ gap_hi + down @ gap_lo), float(_MAX(np.abs(d)))
 
 
@@ -208,8 +220,6 @@ def stacked_check(problem: Problem, x: Array, d: Array) -> tuple[float, KKT]:
     r = np.concatenate((x, Cx)) if nb else Cx
     gh = U - r
     gl = r - L
-    worst = -float(_MIN(np.minimum(gh, gl))) if r.size else 0.0
-    viol = 0.0 if worst <= 0.0 else worst / (1.0 + float(_MAX(np.abs(r))))
     Px = problem.P @ x
     q = problem.q
     s = Px + q
@@ -220,11 +230,18 @@ def stacked_check(problem: Problem, x: Array, d: Array) -> tuple[float, KKT]:
     worst_s = float(s @ s)
     stat = math.sqrt(worst_s / big) if big > 0.0 else math.sqrt(worst_s)
     if not r.size:
-        return viol, KKT(stat, 0.0, 0.0)
-    up = np.maximum(d, 0.0)
-    down = up - d
+        return 0.0, KKT(stat, 0.0, 0.0)
+    scale_r = 1.0 + float(_MAX(np.abs(r)))
+    worst = -float(_MIN(np.minimum(gh, gl)))
+    viol = 0.0 if worst <= 0.0 else worst / scale_r
+    di = d[:k]  # inequality rows and bounds only: an equality row is active whatever its dual
+    up = np.maximum(di, 0.0)
+    down = up - di
+    gh, gl = gh[:k], gl[:k]
     np.minimum(np.abs(gh, out=gh), INF, out=gh)
     np.minimum(np.abs(gl, out=gl), INF, out=gl)
-    gap = float(up @ gh + down @ gl)
+    # gaps below ON_SIDE * scale_r are round-off: take that much off every dual's gap (a lower bound of
+    # sum |d_i| max(gap_i - floor, 0), off by at most floor * sum |d_i|)
+    gap = max(float(up @ gh + down @ gl) - ON_SIDE * scale_r * float(up.sum() + down.sum()), 0.0)
     size = max(abs(float(x @ Px)), abs(float(q @ x)), problem.objective_scale or 0.0)
     return viol, KKT(stat, 0.0, gap / size if size > 0.0 else gap)

@@ -132,8 +132,8 @@ def _study_loads(args: argparse.Namespace) -> int:
     moving = int((table["qdd_max"] > 1e-6).sum())
     if moving:
         print(
-            f"  note: {moving} rows are not static holds (the arms' self-motion accelerates, up to "
-            f"{table['qdd_max'].max():.3g} rad/s^2; see qdd_max); 6-DoF arms (ndof=6) have no self-motion"
+            f"  note: {moving} rows are not static holds (the arms accelerate, up to "
+            f"{table['qdd_max'].max():.3g} rad/s^2; see qdd_max): their object accelerates"
         )
     if args.figures:
         figures = make_figures(table, out)

@@ -24,10 +24,9 @@ Columns (``<arm>`` is ``left`` or ``right``, ``k = 1..ndof``):
 - ``binding``: the joints whose limit binds, ``";"``-separated (``""`` if none);
   ``n_binding``; ``feasible``: the demand is met within the limits, without slack;
   ``torque_excess``: the largest slack on the torque limits (N m, 0 if feasible);
-- ``qdd_max``: the largest arm joint acceleration of the solution (rad/s^2).
-  The "static" problem fixes the object, not the redundant arms' self-motion:
-  a nonzero value means the QP used self-motion accelerations (the ``"torque"``
-  metric does on 7-DoF arms, and any metric may once a limit binds);
+- ``qdd_max``: the largest arm joint acceleration of the solution (rad/s^2):
+  0 (to round-off) for a static point, since :func:`~qphybrid.distribute_load`
+  pins the redundant arms' self-motion; the check that a row is a static hold;
 - ``solve_time``: seconds in the QP backend (the only column that differs
   between two runs of the same point); ``error``: ``""``, or why the point
   failed (an unreachable pose, a solver failure); its numbers are then NaN.
@@ -276,8 +275,8 @@ def failure_summary(table: Any) -> list[str]:
 
 #: The standard sweeps of issue 7, by name (see :func:`load_study`).
 STANDARD_STUDIES: Final[tuple[str, ...]] = ("payload", "asymmetry", "weakened", "units")
-#: Fixed in every standard sweep: non-redundant arms, so that the static problem is static (see :func:`load_study`).
-STANDARD_FIXED: Final[dict[str, Any]] = {"ndof": 6, "solver": "quadprog"}
+#: Fixed in every standard sweep: non-redundant arms, the seed's square Jacobians (see :func:`load_study`).
+STANDARD_FIXED: Final[dict[str, Any]] = {"ndof": 6}
 
 
 def load_study(name: str = "payload", *, n: int | None = None, **fixed: Any) -> Study:
@@ -293,17 +292,9 @@ def load_study(name: str = "payload", *, n: int | None = None, **fixed: Any) -> 
     - ``"units"``: length unit m, cm, mm x every metric at 10 kg with ``asymmetry=0.05``:
       ``"inertia"`` gives the same wrenches in every unit, ``"pinv"`` does not.
 
-    Every standard sweep fixes :data:`STANDARD_FIXED`: 6-DoF arms and ``quadprog``.
-    With 7-DoF arms :func:`~qphybrid.distribute_load` fixes the object but not
-    the arms' self-motion, and the ``"torque"`` metric (and any metric once a
-    limit binds) then lowers the torques with self-motion accelerations
-    (``qdd_max`` up to hundreds of rad/s^2 for ``"torque"``, up to tens once a
-    limit binds), so those rows are not static holds; with 6-DoF arms the
-    grasps fix every joint acceleration.  DAQP stops at its iteration limit on
-    some ``"torque"`` points (its objective weights ``1e-4 / tau_max^2`` are
-    tiny) and loses accuracy in millimetres; ``quadprog`` solves every point,
-    and agrees with DAQP to 1e-8 N where both solve ``"pinv"``/``"inertia"``.
-    Pass ``ndof=7`` or ``solver="daqp"`` to override.
+    Every standard sweep fixes :data:`STANDARD_FIXED`: 6-DoF arms, the seed's
+    square Jacobians (pass ``ndof=7`` for redundant arms, whose self-motion
+    :func:`~qphybrid.distribute_load` pins), with the default solver.
 
     Raises:
         UnknownNameError: an unknown study name or parameter.
