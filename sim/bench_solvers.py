@@ -186,6 +186,7 @@ class Agreement:
     wrong: list[str] = field(default_factory=list)
     infeasible: int = 0
     seconds: float = 0.0
+    conditions: list[float] = field(default_factory=list)
 
     @property
     def total_wrong(self) -> int:
@@ -233,6 +234,7 @@ def solver_agreement(
                     continue
                 verdict = classify(scene, metric, out, ref)
                 counts[verdict] += 1
+                result.conditions.append(out.condition)
                 if verdict == "wrong":
                     result.wrong.append(f"{name} {metric} {spec}: feasible {out.feasible} (reference {ref.feasible})")
     result.seconds = time.perf_counter() - t0
@@ -264,6 +266,13 @@ def agreement_report(result: Agreement, metrics: tuple[str, ...] = STUDY_METRICS
         for (s, m), reasons in sorted(failures):
             for why, count in reasons.most_common():
                 lines.append(f"  {s} {m}: {count} x {why}")
+    if result.conditions:
+        c = np.asarray(result.conditions)
+        lines += [
+            "",
+            f"condition number of the solvers' (reduced, scaled) QPs at their active rows: median {np.median(c):.3g}, "
+            f"99th percentile {np.percentile(c, 99):.3g}, max {c.max():.3g}",
+        ]
     lines += ["", f"wrong answers: {result.total_wrong}"] + [f"  {w}" for w in result.wrong[:20]]
     return lines
 
