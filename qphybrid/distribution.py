@@ -84,8 +84,8 @@ class LoadDistribution:
         metric: the load-sharing metric.
         solver: the solver's name.
         solve_time: seconds spent in the QP backend(s).
-        condition: the condition number of the scaled reduced Hessian the solver saw
-            (:class:`~qphybrid.reduction.ReducedSolver`; ``docs/qp.md``).
+        condition: the condition number of the Hessian the solver saw, reduced and scaled
+            (:class:`~qphybrid.reduction.ReducedSolver`; 1 up to round-off, ``docs/qp.md``).
         solution: the underlying :class:`~qphybrid.qp.Solution`.
     """
 

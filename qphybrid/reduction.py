@@ -23,9 +23,8 @@ The answer is mapped back, ``x = x_p + N D u``; the inequality duals are rescale
 duals follow from stationarity (``A^T y = -(P x + q + G^T z + z_box)``, exact in ``range(A^T)``),
 and the wrapper's own :meth:`~qphybrid.backends.base.QPSolver.solve` checks feasibility and the
 KKT conditions on the original problem, as for any backend.  :attr:`ReducedSolver.condition`
-is the condition number of the KKT matrix of the last solve's reduced problem at its active
-rows, ``[[P_u, G_A^T], [G_A, 0]]`` (``docs/qp.md`` documents its range on the
-load-distribution problems).
+is the condition number of the last solve's ``P_u``, the Hessian the inner solver saw (1 up to
+round-off; ``docs/qp.md`` documents it on the load-distribution problems).
 
 :func:`phase_one` is the feasibility test of the same reduced rows: the smallest uniform
 relaxation ``t`` of every inequality (relative to ``1 + max |bound|`` of its row) for which the
@@ -53,7 +52,6 @@ __all__ = [
     "ReducedSolver",
     "Reduction",
     "equilibrate",
-    "kkt_condition",
     "phase_one",
     "reduce",
     "relax",
@@ -69,8 +67,6 @@ FLAT_TOL = 1e-12
 #: The objective scale of the reduced problem (``Problem.objective_scale``): the cost of a step of 1/10
 #: of the rows' reach (``P_u = I``), against which the KKT check measures the duality gap.
 GAP_SCALE = 1e-2
-#: A reduced row counts as active (for :func:`kkt_condition`) when its dual exceeds this, relative.
-ACTIVE_DUAL_TOL = 1e-9
 
 
 @dataclass(frozen=True, eq=False)
@@ -295,7 +291,7 @@ class ReducedSolver(QPSolver):
         #: solve :func:`relax` ``(problem, relaxation)`` instead of the problem given (0: the problem itself)
         self.relaxation = 0.0
         self._answered_by = inner.name
-        #: the condition number of the scaled reduced Hessian of the last solve (nan before any)
+        #: the condition number of the last solve's ``P_u``, the Hessian the inner solver saw (nan before any)
         self.condition = float("nan")
         #: the last :class:`Reduction`
         self.reduction: Reduction | None = None
@@ -334,7 +330,7 @@ class ReducedSolver(QPSolver):
                 x=None if exc.x is None else red.x(np.asarray(exc.x)),
             ) from exc
         self._answered_by = res.solver
-        self.condition = kkt_condition(red.P_u, G_u[keep], res.z)
+        self.condition = float(np.linalg.cond(red.P_u)) if k else 1.0
         x = red.x(res.x)
         z_rows = np.zeros(red.G_w.shape[0])
         if res.z is not None:
@@ -351,21 +347,6 @@ class ReducedSolver(QPSolver):
             # (A C)^T y = -C grad on range: y = -U_r S_r^-1 V_r^T (c * grad)
             y = -(red.U_r @ ((red.V_r.T @ (red.c * grad)) / red.s_r))
         return _Raw(x, y, z, z_box, True, f"{res.status} (reduced to {k} variables)", res.iterations)
-
-
-def kkt_condition(P: Array, G: Array, z: Array | None) -> float:
-    """The condition number of ``[[P, G_A^T], [G_A, 0]]``, ``G_A`` the rows with a nonzero dual (``P`` if none)."""
-    if z is None or not G.shape[0]:
-        active = np.zeros(0, dtype=np.intp)
-    else:
-        zmax = float(np.max(np.abs(z))) if z.size else 0.0
-        active = np.flatnonzero(np.abs(z) > ACTIVE_DUAL_TOL * max(1.0, zmax))
-    if not P.shape[0]:
-        return 1.0
-    G_A = G[active]
-    m = G_A.shape[0]
-    K = np.block([[P, G_A.T], [G_A, np.zeros((m, m))]])
-    return float(np.linalg.cond(K))
 
 
 def relaxation_units(problem: Problem) -> Array:

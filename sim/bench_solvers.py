@@ -270,8 +270,8 @@ def agreement_report(result: Agreement, metrics: tuple[str, ...] = STUDY_METRICS
         c = np.asarray(result.conditions)
         lines += [
             "",
-            f"condition number of the solvers' (reduced, scaled) QPs at their active rows: median {np.median(c):.3g}, "
-            f"99th percentile {np.percentile(c, 99):.3g}, max {c.max():.3g}",
+            f"condition number of the Hessians the solvers saw (reduced, scaled): median {np.median(c):.3g}, "
+            f"max {c.max():.3g}",
         ]
     lines += ["", f"wrong answers: {result.total_wrong}"] + [f"  {w}" for w in result.wrong[:20]]
     return lines

@@ -191,7 +191,29 @@ def test_the_solvers_problem_is_well_conditioned_in_any_unit():
             scene = build_scene(SceneSpec(**{**spec.__dict__, "length_unit": unit}))
             for metric in METRICS:
                 out = distribute_load(scene.assembly, scene.q, metric=metric)
-                assert 1.0 <= out.condition < 1e6, (unit, spec, metric, out.condition)  # docs/qp.md
+                assert out.condition == pytest.approx(1.0, abs=1e-6), (unit, spec, metric)  # docs/qp.md
+                prob = seen_problem(scene, metric)
+                np.testing.assert_allclose(prob.P, np.eye(prob.n), atol=1e-9)  # the Hessian the backend sees
+                np.testing.assert_allclose(np.abs(prob.G).max(axis=1), 1.0)  # every row's largest coefficient is 1
+                near = np.minimum(np.abs(prob.h), np.abs(prob.h_lower))
+                assert 0.1 < np.median(near[near > 0]) < 10.0  # the rows' sides are of order one
+
+
+def seen_problem(scene, metric):
+    """The first problem the backend itself receives from ``distribute_load(scene, metric)``."""
+    from qphybrid.solvers import get_solver
+
+    solver = get_solver("daqp")
+    seen = []
+    original = solver.solve
+
+    def spy(problem, warm_start=None):
+        seen.append(problem.copy())
+        return original(problem, warm_start)
+
+    solver.solve = spy
+    distribute_load(scene.assembly, scene.q, metric=metric, solver=solver)
+    return seen[0]
 
 
 def test_unit_invariant_metrics_give_the_same_physics_in_millimetres():

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from qphybrid.errors import QPSolveError
-from qphybrid.reduction import ReducedSolver, kkt_condition, phase_one, reduce, relax, relaxation_units
+from qphybrid.reduction import ReducedSolver, phase_one, reduce, relax, relaxation_units
 from qphybrid.solvers import Problem, get_solver
 from tests.test_solvers import random_problem
 
@@ -41,7 +41,7 @@ def test_the_solver_sees_an_identity_hessian_whatever_the_units():
     solver = ReducedSolver(get_solver("daqp"))
     x = solver.solve(bad).x
     np.testing.assert_allclose(S * x, get_solver("daqp").solve(prob).x, rtol=1e-7, atol=1e-9)
-    assert solver.condition < 1e3
+    assert solver.condition == pytest.approx(1.0, abs=1e-6)
 
 
 def test_dependent_equalities_are_harmless_and_inconsistent_ones_are_reported():
@@ -72,10 +72,3 @@ def test_phase_one_is_the_relaxation_that_makes_two_rows_meet():
     assert x[0] == pytest.approx(5.0 / 3.0, abs=1e-8)
     feasible = random_problem(3)
     assert phase_one(feasible) == 0.0
-
-
-def test_kkt_condition_of_the_active_rows():
-    P = np.eye(2)
-    G = np.array([[1.0, 0.0], [1.0, 1e-6]])
-    assert kkt_condition(P, G, np.array([0.0, 0.0])) == pytest.approx(1.0)
-    assert kkt_condition(P, G, np.array([1.0, 1.0])) > 1e11  # two nearly parallel active rows
