@@ -153,3 +153,27 @@ def test_the_fast_check_of_stacked_problems_measures_the_same():
     lone = _stacked(one)
     _, fast = stacked_check(lone, np.array([1.5]), np.array([-0.5, 0.0]))
     assert fast.complementarity > 1e20
+
+
+def test_a_controller_uses_the_fallback_solver_it_is_given(registered):  # noqa: F811
+    from qphybrid import HybridController, Measurement
+    from qphybrid.laws import AdaptiveBoundLaw
+    from tests.test_controller import DT, SEED1, THETA0, TRAJ1, free_arm
+
+    registered("test:zero", lambda name, **kw: _Fixed(name, np.zeros(1), **kw))  # a wrong shape: fails every step
+
+    def controller(**kw):
+        nominal = free_arm(THETA0)
+        law = AdaptiveBoundLaw(
+            nominal.model, TRAJ1, Gamma_r=15.0, Gamma_u=5.0, omega_r=0.1, omega_u=0.1, alpha=0.1, **SEED1
+        )
+        return HybridController(nominal, law, torque_limits=50.0, **kw)
+
+    plain = controller()
+    backed = controller(solver="test:zero", solver_options={"fallback": "daqp"})
+    for k in range(4):
+        m = Measurement(k * DT, np.array([0.2, -0.1]), np.zeros(2))
+        np.testing.assert_allclose(backed.torques(k * DT, m), plain.torques(k * DT, m), atol=1e-12)
+    assert list(backed.history.arrays()["mode"]) == ["torque"] * 4  # no soft step: the fallback answered
+    assert backed.qp.solver.fallbacks == 4
+    assert all("fallback after test:zero" in r.status for r in backed.history)
