@@ -118,6 +118,7 @@ class KKT:
     ) -> None:
         self.model, self.data = model, data
         self.constraints, self.contacts, self.guard = constraints, contacts, guard
+        self.elastic = bool(contacts)  # fixed with the assembly (a plain attribute on the fast path)
         self.nv = int(model.nv)
         self.nc = constraints.nc
         self.act, self.arm_q = act, arm_q
@@ -215,7 +216,7 @@ class KKT:
         if not self.kin:
             return
         pin.forwardKinematics(model, data, q, v, self._zero_v)  # velocities, accelerations at qdd = 0
-        if self.contacts:
+        if self.elastic:
             E.fe, E.f, E.pen = self.contacts.forces(guard)
         if not self.nc:
             return
@@ -262,7 +263,7 @@ class KKT:
         if not self.kin:
             return
         pin.forwardKinematics(model, data, q, v, self._zero_v)
-        if self.contacts:
+        if self.elastic:
             E.fe, E.f, E.pen = self.contacts.forces(guard)
         if not self.nc:
             return

@@ -101,6 +101,9 @@ class JointLimitMonitor:
         self._vel_out = np.zeros(self._vi.size, dtype=bool)
         self._any_out = False
         self._q_at, self._v_at = as_slice(self._qi), as_slice(self._vi)  # views on the fast path
+        # inside [lo, hi] iff |x - mid| <= half: one test per step where every limit is two-sided
+        self._two_sided = bool(np.all(np.isfinite(self._lo) & np.isfinite(self._hi)))
+        self._mid, self._half = 0.5 * (self._lo + self._hi), 0.5 * (self._hi - self._lo)
         self.report = LimitReport()
 
     def reset(self, t: float, q: FloatArray, v: FloatArray) -> list[JointLimitEvent]:
@@ -118,7 +121,12 @@ class JointLimitMonitor:
         self.report.steps += 1
         if not self._any_out:  # the fast path: nothing beyond a limit, before or after (no Python wrappers)
             x = q1[self._q_at]
-            past = self._qi.size and _MAX(np.maximum(x - self._hi, self._lo - x)) > 0.0
+            if not self._qi.size:
+                past = False
+            elif self._two_sided:
+                past = _MAX(np.abs(x - self._mid) - self._half) > 0.0  # the exact test follows if so
+            else:
+                past = _MAX(np.maximum(x - self._hi, self._lo - x)) > 0.0
             if not past and not (self._vi.size and _MAX(np.abs(v1[self._v_at]) - self._vmax) > 0.0):
                 return []
         return self._update(t0, t1, q0, v0, q1, v1, count=True)
