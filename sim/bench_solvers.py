@@ -267,11 +267,11 @@ def agreement_report(result: Agreement, metrics: tuple[str, ...] = STUDY_METRICS
             for why, count in reasons.most_common():
                 lines.append(f"  {s} {m}: {count} x {why}")
     if result.conditions:
-        c = np.asarray(result.conditions)
+        conds = np.asarray(result.conditions)
         lines += [
             "",
-            f"condition number of the Hessians the solvers saw (reduced, scaled): median {np.median(c):.3g}, "
-            f"max {c.max():.3g}",
+            f"condition number of the Hessians the solvers saw (reduced, scaled): median {np.median(conds):.3g}, "
+            f"max {conds.max():.3g}",
         ]
     lines += ["", f"wrong answers: {result.total_wrong}"] + [f"  {w}" for w in result.wrong[:20]]
     return lines
