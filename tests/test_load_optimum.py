@@ -269,3 +269,19 @@ def test_the_agreement_table_counts_and_classifies(references):
     assert classify(scene, "pinv", pinv, static_optimum(scene, "pinv")) == "right"
     infeasible = static_optimum(build_scene(HOLDS[3]), "pinv")
     assert classify(scene, "pinv", pinv, infeasible) == "wrong"
+
+
+def test_bench_solvers_prints_the_table_and_refuses_bad_counts(capsys):
+    from formulations.errors import ParameterError
+    from sim.bench_solvers import random_holds
+    from sim.cli import main
+
+    assert main(["bench", "solvers", "--holds", "1", "--seed", "3"]) == 0
+    out = capsys.readouterr().out
+    assert "solver agreement: 1 random static holds" in out and "| daqp | 1 / 0 / 0 |" in out
+    assert "wrong answers: 0" in out
+    with pytest.raises(SystemExit) as exc:
+        main(["bench", "solvers", "--holds", "0"])
+    assert exc.value.code == 2 and "--holds: expected a positive integer, got '0'" in capsys.readouterr().err
+    with pytest.raises(ParameterError, match="the number of holds must be a positive integer, got 0"):
+        random_holds(0)
