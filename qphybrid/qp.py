@@ -413,10 +413,13 @@ class HybridQP:
         self._last = lay
         lay.begin()
         lay.fill(ctx, command)
-        scaling = self._scalings.get(key)
-        if scaling is None:  # the variables' column scaling (qphybrid.scaling), fixed at a layout's first step
-            scaling = self._scalings[key] = ColumnScaling(lay.problem)
-        res = scaling.undo(self.solver.solve(scaling.apply(lay.problem)))
+        if self.solver.needs_scaling:
+            scaling = self._scalings.get(key)
+            if scaling is None:  # the variables' column scaling (qphybrid.scaling), fixed at a layout's first step
+                scaling = self._scalings[key] = ColumnScaling(lay.problem)
+            res = scaling.undo(self.solver.solve(scaling.apply(lay.problem)))
+        else:
+            res = self.solver.solve(lay.problem)
         x = res.x  # a fresh array per solve: the views below are safe to keep
         qdd, tau, lam = self.elim.decode(x)
         active = (tau >= self._hi_active).astype(np.int8)

@@ -44,6 +44,10 @@ class QPSolver(ABC):
             options dict entry).
     """
 
+    #: whether the per-step QP's columns are scaled for this solver (:mod:`qphybrid.scaling`): interior-point
+    #: and first-order methods need it, an active-set method with exact linear algebra does not
+    needs_scaling: bool = True
+
     def __init__(
         self, name: str, *, feasibility_tol: float = 1e-6, optimality_tol: float = 1e-6, **options: Any
     ) -> None:

@@ -48,6 +48,8 @@ class DaqpSolver(QPSolver):
     settings (``primal_tol``, ``dual_tol``, ``iter_limit``, ``eps_prox``, ...).
     """
 
+    needs_scaling = False  # an active-set method: the KKT check passes on the unscaled problems (tested)
+
     def __init__(self, name: str = "daqp", **options: Any) -> None:
         super().__init__(name, **options)
         import daqp

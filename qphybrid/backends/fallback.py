@@ -29,6 +29,7 @@ class FallbackSolver(QPSolver):
         super().__init__(primary.name, feasibility_tol=primary.feasibility_tol, optimality_tol=primary.optimality_tol)
         self.primary = primary
         self.fallback = fallback
+        self.needs_scaling = primary.needs_scaling or fallback.needs_scaling
         #: how many solves the fallback answered
         self.fallbacks = 0
         #: the primary's last failure (None before any)
