@@ -196,8 +196,14 @@ def step_timing(name: str, make: Callable[[], tuple[Any, Any, int]], every: int 
     return StepTiming(name, med[0], med[1], med[2], med[3], med[0] / med[1], len(rows))
 
 
+def _warm_up(make: Callable[[], tuple[Any, Any, int]]) -> None:
+    """One untimed pass of a scene's timing (the first measurement of a process runs slow: caches, clocks)."""
+    step_timing("warm-up", make, every=250)
+
+
 def controller_report(names: list[str] | None = None) -> tuple[list[str], dict[str, StepTiming]]:
     """The controller step of each scenario against its floor: report lines and the timings."""
+    _warm_up(_cooperative)
     out: dict[str, StepTiming] = {}
     lines = [
         "controller step (HybridController.torques on the scenario's own states) against the floor "
@@ -272,6 +278,7 @@ def scaling_report(counts: tuple[int, ...] = (1, 2, 3, 4, 6)) -> tuple[list[str]
         "scaling in the number of arms (7-DoF arms around one body, CooperativeAccelerationLaw, inertia sharing):",
         f"  {'arms':>4s} {'nv':>4s} {'rows':>5s} {'controller [us]':>16s} {'plant [us]':>11s}",
     ]
+    _warm_up(_around(counts[0]))
     for n in counts:
         make = _around(n)
         ctrl, plant, steps = make()
