@@ -31,14 +31,20 @@ from formulations._checks import as_vector
 from formulations._linalg import spd_solve
 from formulations.assembly import Assembly
 from formulations.cooperative import check_part3_assembly
-from formulations.errors import NonFiniteError, ParameterError, ShapeError, UnknownNameError
+from formulations.errors import NonFiniteError, ParameterError, ShapeError
 from formulations.grasp import grasp_matrix
 from qphybrid._checks import trusted
 from qphybrid.context import StepContext
 from qphybrid.laws.base import Demand, Law, check_same_model
 from qphybrid.laws.cooperative import internal_force_coordinates
 from qphybrid.laws.grasp_geometry import GraspGeometry, internal_force_basis, measured_wrenches, stack_wrenches
-from qphybrid.laws.tangent import SURFACE_TASKS, SurfaceTangentTask, TaskLayout, exact_surface, tangent_measurement
+from qphybrid.laws.tangent import (
+    SurfaceTangentTask,
+    TaskLayout,
+    exact_surface,
+    surface_contact,
+    tangent_measurement,
+)
 from qphybrid.laws.targets import ForceMotionTargets, Targets, cooperative_forces
 from qphybrid.laws.tasks import DesiredVector, OrientationTrajectory, TangentErrors, TangentTask, check_time
 from qphybrid.laws.trajectory import Trajectory
@@ -121,26 +127,10 @@ class SurfaceAccelerationLaw(Law):
         e_Lambda0: float = 0.0,
     ) -> None:
         who = type(self).__name__
-        if not isinstance(assembly, Assembly):
-            raise ParameterError(f"{who} needs a formulations.assembly.Assembly, got {assembly!r}")
-        if len(assembly.arms) != 1 or assembly.obj is not None:
-            raise ParameterError(f"{who} needs one arm and no object (seed Part II); use CooperativeAccelerationLaw")
-        if not 0 <= contact < len(assembly.contacts):
-            raise ParameterError(f"contact index {contact} out of range: the assembly has {len(assembly.contacts)}")
-        surface = assembly.contacts[contact].surface
-        if not surface.is_rigid:
-            raise ParameterError(f"{who}: surface {surface.name!r} is elastic; the QP realizes rigid surfaces only")
-        if not surface.has_tangent:
-            raise ParameterError(f"surface {surface.name!r} has no tangent map phi_t: pass tangent= (Part II eq 8)")
-        name = task if task is not None else {2: "planar point", 3: "planar pose"}.get(assembly.nv, "spatial pose")
-        if name not in SURFACE_TASKS:
-            raise UnknownNameError("Part II task", name, list(SURFACE_TASKS))
+        sc = surface_contact(assembly, contact, task, who, elastic=False)
         self.assembly = assembly
         self.contact = contact
-        self.surface = surface
-        self.layout = SURFACE_TASKS[name]
-        self.frame_name = f"contact{contact}"
-        self.frame = assembly.model.getFrameId(self.frame_name)
+        self.surface, self.layout, self.frame_name, self.frame = sc
         self.data = assembly.create_data()
         self.task = TangentTask(x_td, self.layout.n_positions, self.layout.angular, orientation, who)
         self.lambda_d = DesiredVector(lambda_d, 1, "lambda_d")

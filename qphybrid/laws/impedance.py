@@ -66,13 +66,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from formulations._checks import as_vector, finite, positive
 from formulations.assembly import Assembly
-from formulations.errors import NonFiniteError, ParameterError, UnknownNameError
+from formulations.errors import NonFiniteError, ParameterError
 from qphybrid._checks import trusted
 from qphybrid.context import StepContext
 from qphybrid.laws.base import Demand, Law, check_same_model
 from qphybrid.laws.constraint_space import GainConditionWarning
 from qphybrid.laws.elastic_contact import ElasticContactTask
-from qphybrid.laws.tangent import SURFACE_TASKS, tangent_measurement
+from qphybrid.laws.tangent import surface_contact, tangent_measurement
 from qphybrid.laws.tasks import (
     DesiredVector,
     OrientationTrajectory,
@@ -148,29 +148,10 @@ class SurfaceImpedanceLaw(Law):
         ebar_f0: float = 0.0,
     ) -> None:
         who = type(self).__name__
-        if not isinstance(assembly, Assembly):
-            raise ParameterError(f"{who} needs a formulations.assembly.Assembly, got {assembly!r}")
-        if len(assembly.arms) != 1 or assembly.obj is not None:
-            raise ParameterError(f"{who} needs one arm and no object (seed Part II)")
-        if not 0 <= contact < len(assembly.contacts):
-            raise ParameterError(f"contact index {contact} out of range: the assembly has {len(assembly.contacts)}")
-        surface = assembly.contacts[contact].surface
-        if not surface.is_elastic:
-            raise ParameterError(
-                f"{who}: surface {surface.name!r} is rigid; the impedance law regulates an elastic surface's force "
-                "(eq 18): pass stiffness= to the surface, or use SurfaceAccelerationLaw on a rigid one"
-            )
-        if not surface.has_tangent:
-            raise ParameterError(f"surface {surface.name!r} has no tangent map phi_t: pass tangent= (Part II eq 8)")
-        name = task if task is not None else {2: "planar point", 3: "planar pose"}.get(assembly.nv, "spatial pose")
-        if name not in SURFACE_TASKS:
-            raise UnknownNameError("Part II task", name, list(SURFACE_TASKS))
+        sc = surface_contact(assembly, contact, task, who, elastic=True)
         self.assembly = assembly
         self.contact = contact
-        self.surface = surface
-        self.layout = SURFACE_TASKS[name]
-        self.frame_name = f"contact{contact}"
-        self.frame = assembly.model.getFrameId(self.frame_name)
+        self.surface, self.layout, self.frame_name, self.frame = sc
         self.data = assembly.create_data()
         dim = self.layout.dim
         self.task = TangentTask(x_td, self.layout.n_positions, self.layout.angular, orientation, who)

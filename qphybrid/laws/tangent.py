@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 
 from formulations._checks import as_vector
 from formulations.assembly import Assembly
-from formulations.errors import ParameterError
+from formulations.errors import ParameterError, UnknownNameError
 from formulations.surfaces import Surface
 from qphybrid.context import StepContext
 from qphybrid.laws.tasks import TangentErrors, TangentTask
@@ -32,10 +32,12 @@ from qphybrid.tasks import AccelerationTask, TaskContext, TaskRows
 
 __all__ = [
     "SURFACE_TASKS",
+    "SurfaceContact",
     "SurfaceTangentTask",
     "TaskLayout",
     "desired_tangent_acceleration",
     "exact_surface",
+    "surface_contact",
     "tangent_measurement",
 ]
 
@@ -225,3 +227,43 @@ def exact_surface(assembly: Assembly, contact: int) -> tuple[bool, list[str]]:
     """Whether ``assembly``'s only rigid surface contact is ``contact<k>`` (the QP then has its force row)."""
     rigid = [b.name for b in assembly.constraint_blocks if b.kind == "surface"]
     return rigid == [f"contact{contact}"], rigid
+
+
+class SurfaceContact(NamedTuple):
+    """A single-arm law's contact: the surface, its task layout, the contact frame (name and id)."""
+
+    surface: Surface
+    layout: TaskLayout
+    frame_name: str
+    frame: int
+
+
+def surface_contact(assembly: Assembly, contact: int, task: str | None, who: str, *, elastic: bool) -> SurfaceContact:
+    """Check and describe the contact of a seed Part II law on one arm (any number of joints).
+
+    ``elastic``: the law needs an elastic surface (the impedance law) rather than a rigid one (the
+    computed torque at acceleration level, whose normal force is a QP variable).  ``task``: the
+    name of the tangent coordinates (:data:`SURFACE_TASKS`), default by the number of joints.
+    """
+    if not isinstance(assembly, Assembly):
+        raise ParameterError(f"{who} needs a formulations.assembly.Assembly, got {assembly!r}")
+    if len(assembly.arms) != 1 or assembly.obj is not None:
+        hint = "" if elastic else "; use CooperativeAccelerationLaw"
+        raise ParameterError(f"{who} needs one arm and no object (seed Part II){hint}")
+    if not 0 <= contact < len(assembly.contacts):
+        raise ParameterError(f"contact index {contact} out of range: the assembly has {len(assembly.contacts)}")
+    surface = assembly.contacts[contact].surface
+    if elastic and not surface.is_elastic:
+        raise ParameterError(
+            f"{who}: surface {surface.name!r} is rigid; the impedance law regulates an elastic surface's force "
+            "(eq 18): pass stiffness= to the surface, or use SurfaceAccelerationLaw on a rigid one"
+        )
+    if not elastic and not surface.is_rigid:
+        raise ParameterError(f"{who}: surface {surface.name!r} is elastic; the QP realizes rigid surfaces only")
+    if not surface.has_tangent:
+        raise ParameterError(f"surface {surface.name!r} has no tangent map phi_t: pass tangent= (Part II eq 8)")
+    name = task if task is not None else {2: "planar point", 3: "planar pose"}.get(assembly.nv, "spatial pose")
+    if name not in SURFACE_TASKS:
+        raise UnknownNameError("Part II task", name, list(SURFACE_TASKS))
+    frame_name = f"contact{contact}"
+    return SurfaceContact(surface, SURFACE_TASKS[name], frame_name, int(assembly.model.getFrameId(frame_name)))
