@@ -239,6 +239,10 @@ class Assembly:
         slices of the object's coordinates (empty slices without an object).
     actuated_v:
         indices of the actuated velocity coordinates (each arm's ``actuated`` joints, default all).
+    actuated_q:
+        indices of the actuated joints' coordinates, one per entry of ``actuated_v``, when every
+        actuated joint's configuration is a vector (revolute, prismatic); ``None`` when one is not
+        (a continuous joint's ``(cos, sin)``): :meth:`actuated_coordinates` then gives its angle.
     S:
         the actuation selection matrix, ``tau_full = S.T @ tau``.
     planar:
@@ -352,11 +356,20 @@ class Assembly:
             self.arm_q[arm.name] = slice(first.idx_q, first.idx_q + arm.model.nq)
             self.arm_v[arm.name] = slice(first.idx_v, first.idx_v + arm.model.nv)
         act: list[int] = []
+        act_q: list[int] = []
+        vector = True
         for arm in self.arms:
             for name in arm.actuated or ():
                 j = model.joints[model.getJointId(f"{arm.name}{SEP}{name}")]
                 act.extend(range(j.idx_v, j.idx_v + j.nv))
+                act_q.extend(range(j.idx_q, j.idx_q + j.nq))
+                vector = vector and j.nq == j.nv
         self.actuated_v: NDArray[np.intp] = np.array(sorted(act), dtype=np.intp)
+        # joints are numbered alike in q and v, so sorting keeps the two maps paired
+        self.actuated_q: NDArray[np.intp] | None = np.array(sorted(act_q), dtype=np.intp) if vector else None
+        if self.actuated_q is not None:
+            self.actuated_q.flags.writeable = False
+        self._q_neutral = np.asarray(pin.neutral(model), dtype=float)
         n_act = int(self.actuated_v.size)
         self.actuated_v.flags.writeable = False  # an index map: read it, do not edit it
         if self.obj is not None:
@@ -413,6 +426,17 @@ class Assembly:
     def create_data(self) -> pin.Data:
         """A fresh ``pin.Data`` for :attr:`model` (one per thread / per user)."""
         return self.model.createData()
+
+    def actuated_coordinates(self, q: NDArray[np.float64]) -> NDArray[np.float64]:
+        """One coordinate per actuated velocity at ``q`` (a checked ``(nq,)`` array): ``q[actuated_q]``.
+
+        A joint whose configuration is not a vector (a continuous joint's ``(cos, sin)``) gives its
+        tangent coordinate from the neutral configuration, ``pin.difference(model, q0, q)`` (its angle),
+        so that ``T_u(q_a, qd_a)`` (seed Part I eq 1) sees one ``q_i`` per ``qd_i``.
+        """
+        if self.actuated_q is not None:
+            return q[self.actuated_q]
+        return np.asarray(pin.difference(self.model, self._q_neutral, q), dtype=float)[self.actuated_v]
 
     def arm(self, name: str) -> Arm:
         """The arm called ``name``."""

@@ -9,10 +9,11 @@ so ``T_u`` sits on the LEFT, next to ``G``: a positive ``T_u`` opposes the
 actuator torque.  :class:`sim.plant.Plant` applies it with exactly that sign.
 
 A disturbance is any callable ``T_u(t, q, qd) -> array of shape (n_actuated,)``
-where ``t`` is the time [s], ``q`` the actuated (arm) joint coordinates,
-concatenated in arm order, and ``qd`` the actuated joint velocities
-(``v[assembly.actuated_v]``).  For the seed's two-link arm these are just
-``q`` and ``qd``.  The plant evaluates it at every stage of the integrator
+where ``t`` is the time [s], ``q`` one coordinate per actuated joint
+(``assembly.actuated_coordinates(q)``: ``q[assembly.actuated_q]``, a continuous
+joint's angle; passive joints left out) and ``qd`` the actuated joint velocities
+(``v[assembly.actuated_v]``), both in arm order.  For the seed's two-link arm
+these are just ``q`` and ``qd``.  The plant evaluates it at every stage of the integrator
 (it is part of the dynamics, not held over a step like the torque).
 
 Built-ins, from the seed's Part I section 5 simulation (``i`` runs over the joints):

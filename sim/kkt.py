@@ -40,6 +40,7 @@ rows) each call costs more than its arithmetic:
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 import pinocchio as pin
@@ -94,10 +95,10 @@ class Evaluation:
 class KKT:
     """The KKT system of one assembly: factorizations, the constrained accelerations and multipliers.
 
-    ``act`` and ``arm_q`` index the actuated velocities and the arm
-    coordinates; ``disturbance`` (``T_u``) and ``damping`` (``D``, per actuated
-    joint) enter the right-hand side; ``kp2 = kp^2`` and ``kd2 = 2 kd`` are the
-    Baumgarte terms.
+    ``act`` indexes the actuated velocities and ``arm_coordinates(q)`` gives the
+    actuated joints' coordinates (one per actuated velocity); ``disturbance``
+    (``T_u``) and ``damping`` (``D``, per actuated joint) enter the right-hand
+    side; ``kp2 = kp^2`` and ``kd2 = 2 kd`` are the Baumgarte terms.
     """
 
     def __init__(
@@ -109,7 +110,7 @@ class KKT:
         guard: Guard,
         *,
         act: slice | np.ndarray,
-        arm_q: slice | np.ndarray,
+        arm_coordinates: Callable[[FloatArray], FloatArray],
         disturbance: Disturbance | None,
         damping: FloatArray | None,
         kp2: float,
@@ -121,7 +122,7 @@ class KKT:
         self.elastic = bool(contacts)  # fixed with the assembly (a plain attribute on the fast path)
         self.nv = int(model.nv)
         self.nc = constraints.nc
-        self.act, self.arm_q = act, arm_q
+        self.act, self.arm_coordinates = act, arm_coordinates
         self.disturbance, self.damping = disturbance, damping
         self.kp2, self.kd2 = kp2, kd2
         #: the unilateral surface rows; the released ones are masked out of every evaluation (sim.unilateral)
@@ -334,7 +335,7 @@ class KKT:
     def _applied(self, b: FloatArray, t: float, q: FloatArray, v: FloatArray) -> None:
         """Subtract ``S^T (T_u(t, q_a, qd_a) + D qd_a)`` from ``b`` in place."""
         if self.disturbance is not None:
-            tu = np.asarray(self.disturbance(t, q[self.arm_q], v[self.act]), dtype=float)
+            tu = np.asarray(self.disturbance(t, self.arm_coordinates(q), v[self.act]), dtype=float)
             if self.guard.checking:
                 self.guard.check("T_u", tu)
             b[self.act] -= tu

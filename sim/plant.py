@@ -107,7 +107,8 @@ stable step of the chosen method and warns with :class:`StepSizeWarning` when
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+import operator
+from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -227,8 +228,12 @@ class Plant:
         self.n_actuated = assembly.n_actuated
         self._nc = int(assembly.n_constraints)
         self._act = as_slice(np.asarray(assembly.actuated_v, dtype=np.intp))
-        arm_q = np.concatenate([np.arange(s.start, s.stop) for s in assembly.arm_q.values()]).astype(np.intp)
-        self._arm_q = as_slice(arm_q)
+        # T_u's q_a: one coordinate per actuated velocity (passive joints left out, as in qd_a)
+        self._arm_q: Callable[[np.ndarray], np.ndarray]
+        if assembly.actuated_q is not None:
+            self._arm_q = operator.itemgetter(as_slice(np.asarray(assembly.actuated_q, dtype=np.intp)))
+        else:
+            self._arm_q = assembly.actuated_coordinates
         self._zero_v = np.zeros(self.nv)
         # chart correction of RK4 only where a joint is not a vector space (free-flyer, planar, spherical)
         self._lie = has_lie_joints(model)
@@ -248,7 +253,7 @@ class Plant:
         damping_arr = self._check_damping(damping)
         if disturbance is not None:
             q_n = pin.neutral(model)
-            evaluate_checked(disturbance, 0.0, q_n[self._arm_q], np.zeros(self.n_actuated), self.n_actuated)
+            evaluate_checked(disturbance, 0.0, self._arm_q(q_n), np.zeros(self.n_actuated), self.n_actuated)
         self._guard = Guard()
         self._kkt = KKT(
             model,
@@ -257,7 +262,7 @@ class Plant:
             self._contacts,
             self._guard,
             act=self._act,
-            arm_q=self._arm_q,
+            arm_coordinates=self._arm_q,
             disturbance=disturbance,
             damping=damping_arr,
             kp2=kp * kp,
@@ -418,7 +423,7 @@ class Plant:
                     velocity_error=vel_err,
                 )
         if self.disturbance is not None:
-            evaluate_checked(self.disturbance, t0, q_arr[self._arm_q], v_arr[self._act], self.n_actuated)
+            evaluate_checked(self.disturbance, t0, self._arm_q(q_arr), v_arr[self._act], self.n_actuated)
         self._kkt.calibrate(q_arr)
         polish = bool(self._nc) and (self.projection or project)
         E = self._spare()

@@ -206,3 +206,58 @@ def test_the_actuated_selection_leaves_a_passive_finger_out_of_S():
         Arm(model, "arm", actuated=["finger_joint2"])
     with pytest.raises(ParameterError, match="names a joint twice"):
         Arm(model, "arm", actuated=["joint1", "joint1"])
+
+
+def test_the_disturbance_sees_the_actuated_joints_only_beside_a_passive_finger():
+    """T_u(t, q_a, qd_a) (seed Part I eq 1) gets one q_i per qd_i: the passive finger is in neither.
+
+    Reference: M qdd + h + S^T T_u = S^T tau with T_u the seed's polynomial at (q[:7], v[:7]), by CRBA and RNEA.
+    """
+    from sim.disturbances import seed_polynomial
+    from sim.plant import Plant
+
+    model = panda7(fingers=True)
+    asm = Assembly([Arm(model, "arm", actuated=[f"joint{k}" for k in range(1, 8)])])
+    np.testing.assert_array_equal(asm.actuated_q, np.arange(7))
+    seen: list[tuple[np.ndarray, np.ndarray]] = []
+    T_u = seed_polynomial(omega_f=1.0)
+
+    def recording(t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        seen.append((q.copy(), qd.copy()))
+        return T_u(t, q, qd)
+
+    plant = Plant(asm, 1e-3, disturbance=recording, check_stability=False)
+    q = np.r_[reference_posture(model, "default")]
+    q[7] = 0.02  # the finger opened: its coordinate differs from every arm joint's
+    v, tau = RNG.normal(size=8), RNG.normal(size=7)
+    qdd, _ = plant.forward_dynamics(q, v, tau, t=0.3)
+    np.testing.assert_array_equal(seen[-1][0], q[:7])
+    np.testing.assert_array_equal(seen[-1][1], v[:7])
+    data = model.createData()
+    rhs = np.r_[tau - T_u(0.3, q[:7], v[:7]), 0.0] - pin.rnea(model, data, q, v, np.zeros(8))
+    np.testing.assert_allclose(qdd, np.linalg.solve(pin.crba(model, data, q), rhs), atol=1e-9)
+
+
+def test_a_continuous_joint_gives_the_disturbance_its_angle():
+    """A continuous joint's configuration is (cos, sin): T_u sees the angle, atan2(sin, cos)."""
+    from sim.plant import Plant
+
+    model = pin.Model()
+    j1 = model.addJoint(0, pin.JointModelRUBZ(), pin.SE3.Identity(), "wrist")
+    model.appendBodyToJoint(
+        j1, pin.Inertia(1.0, np.array([0.3, 0.0, 0.0]), np.diag([0.01, 0.02, 0.03])), pin.SE3.Identity()
+    )
+    j2 = model.addJoint(j1, pin.JointModelRY(), pin.SE3(np.eye(3), np.array([0.5, 0.0, 0.0])), "elbow")
+    model.appendBodyToJoint(
+        j2, pin.Inertia(0.5, np.array([0.2, 0.0, 0.0]), np.diag([0.01, 0.01, 0.01])), pin.SE3.Identity()
+    )
+    model.addFrame(pin.Frame("tool", j2, pin.SE3(np.eye(3), np.array([0.4, 0.0, 0.0])), pin.FrameType.OP_FRAME))
+    asm = Assembly([Arm(model, "arm")])
+    assert asm.nq == 3 and asm.nv == 2 and asm.actuated_q is None
+    angle = 2.5
+    q = np.array([np.cos(angle), np.sin(angle), -0.4])
+    np.testing.assert_allclose(asm.actuated_coordinates(q), [angle, -0.4], atol=1e-12)
+    seen: list[np.ndarray] = []
+    plant = Plant(asm, 1e-3, disturbance=lambda t, qa, qd: seen.append(qa.copy()) or np.zeros(2), check_stability=False)
+    plant.forward_dynamics(q, np.zeros(2), np.zeros(2))
+    np.testing.assert_allclose(seen[-1], [angle, -0.4], atol=1e-12)
