@@ -137,7 +137,9 @@ def kkt_residuals(
     multiplied by a constant:
 
     - stationarity: ``max |P x + q + C^T d|`` over ``max(|P x|, |q|, |C^T d|)``, the largest of
-      the terms that must cancel;
+      the terms that must cancel, or the gradient of a change that matters, ``sqrt(S |P|)`` with
+      ``S`` the objective scale below, if larger (at an optimum ``x = 0`` with ``q = 0`` every term
+      is round-off, and their ratio says nothing);
     - dual feasibility: the largest wrong-sign dual over the largest dual;
     - complementarity: ``sum |d_i| gap_i`` over the inequality rows (``gap_i`` the distance to
       the side ``d_i`` pushes against: the duality gap, what the point can lose in objective)
@@ -161,7 +163,12 @@ def kkt_residuals(
     grad = Px + problem.q
     Cd = C.T @ d
     s = grad + Cd
-    big = max(_MAX(np.abs(Px)), _MAX(np.abs(problem.q)), _MAX(np.abs(Cd)) if Cd.size else 0.0)
+    big = max(
+        _MAX(np.abs(Px)),
+        _MAX(np.abs(problem.q)),
+        _MAX(np.abs(Cd)) if Cd.size else 0.0,
+        gradient_floor(problem, scale),
+    )
     if d_box is not None:
         s += d_box
         big = max(big, _MAX(np.abs(d_box)))
@@ -184,6 +191,19 @@ def kkt_residuals(
         KKT(stat, wrong / d_max if d_max > 0.0 else 0.0, gap / size if size > 0.0 else gap),
         bool(missing),
     )
+
+
+def gradient_floor(problem: Problem, scale: float = 0.0) -> float:
+    """``sqrt(S |P|_max)``: the gradient of a step that changes the objective by ``S``.
+
+    ``S`` is the larger of ``problem.objective_scale`` and ``scale`` (0 when neither is set:
+    then no floor).  A step ``dx`` of that cost has ``|P dx| ~ sqrt(S |P|)``, so a stationarity
+    residual well below it moves the objective by much less than a change that matters.
+    """
+    S = max(problem.objective_scale or 0.0, scale)
+    if S <= 0.0:
+        return 0.0
+    return math.sqrt(S * float(np.abs(problem.P).max())) if problem.P.size else 0.0
 
 
 def _sides(d: Array, r: Array, lo: Array, hi: Array, floor: float) -> tuple[float, float, float]:
@@ -227,6 +247,8 @@ def stacked_check(problem: Problem, x: Array, d: Array) -> tuple[float, KKT]:
     if nb:
         s += d[:nb]
     big = max(float(Px @ Px), float(q @ q))  # 2-norms here: as scale-free, and cheaper
+    if problem.objective_scale:
+        big = max(big, gradient_floor(problem) ** 2)
     worst_s = float(s @ s)
     stat = math.sqrt(worst_s / big) if big > 0.0 else math.sqrt(worst_s)
     if not r.size:

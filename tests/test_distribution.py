@@ -23,17 +23,20 @@ from qphybrid.load_sharing import (
     wrench_objective,
     wrench_weight,
 )
+from qphybrid.solvers import available_solvers
 from tests.scenes import two_arms_box, two_arms_box_on_table, two_arms_box_q
 from tests.test_qp import arm_torques_reference, random_state, required_resultant, spd, split, table_acceleration
 
 
+@pytest.mark.parametrize("solver", available_solvers())
 @pytest.mark.parametrize("ndof", [6, 7])
 @pytest.mark.parametrize("metric", ["pinv", "inertia", "weighted"])
-def test_static_hold_equals_the_closed_form(ndof, metric):
+def test_static_hold_equals_the_closed_form(ndof, metric, solver):
+    """Every solver, on a hold where no limit binds: the optimum is interior (the reduced QP's ``x = 0``)."""
     asm = two_arms_box(ndof)
     q = two_arms_box_q(asm)
     W = spd(12, 2) if metric == "weighted" else None
-    out = distribute_load(asm, q, metric=LoadSharing(metric, W=W))
+    out = distribute_load(asm, q, metric=LoadSharing(metric, W=W), solver=solver)
     assert isinstance(out, LoadDistribution)
     r = asm.grasp_offsets(asm.create_data(), q)
     Q = grasp_matrix(r)
@@ -48,7 +51,7 @@ def test_static_hold_equals_the_closed_form(ndof, metric):
     np.testing.assert_allclose(out.tau, tau_ref, atol=1e-8 * (1 + np.abs(tau_ref).max()))
     np.testing.assert_allclose(np.concatenate([out.torques["left"], out.torques["right"]]), out.tau)
     np.testing.assert_allclose(out.internal_force, 0.0, atol=1e-8)  # each metric's own split is stress-free
-    assert out.feasible and out.binding == () and out.metric == metric and out.solver == "daqp"
+    assert out.feasible and out.binding == () and out.metric == metric and out.solver == solver
     np.testing.assert_allclose(out.solution.qdd, 0.0, atol=1e-9)  # nothing moves
 
 

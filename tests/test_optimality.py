@@ -6,6 +6,8 @@ backends that return chosen points and duals, so that each KKT condition can be 
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -91,6 +93,26 @@ def test_every_backend_passes_the_check_on_random_qps(name):
     for seed in (1, 2, 3):
         res = get_solver(name).solve(random_problem(seed))
         assert res.kkt is not None and max(res.kkt) <= 1e-6
+
+
+def test_an_optimum_at_zero_is_measured_against_a_change_that_matters():
+    """min |x|^2 / 2 under rows of order one: the optimum is x = 0 with q = 0, where every term of
+    stationarity is round-off.  An interior-point answer 1e-10 off is right; one 1e-4 off is not."""
+    from qphybrid.optimality import gradient_floor, stacked_check
+
+    rows = dict(G=np.eye(2), h=np.ones(2), h_lower=-np.ones(2))
+    bare = Problem(np.eye(2), np.zeros(2), **rows)
+    scaled = Problem(4.0 * np.eye(2), np.zeros(2), **rows, objective_scale=1e-2)
+    assert gradient_floor(bare) == 0.0
+    assert gradient_floor(scaled) == pytest.approx(np.sqrt(1e-2 * 4.0))  # sqrt(S |P|_max), hand-computed
+    z = np.zeros(2)
+    near, far = np.array([1e-10, -2e-10]), np.array([1e-4, 0.0])
+    assert kkt_residuals(bare, near, None, z, None)[0].stationarity == pytest.approx(1.0)  # no scale: says nothing
+    assert kkt_residuals(scaled, near, None, z, None)[0].stationarity < 1e-8
+    assert kkt_residuals(scaled, far, None, z, None)[0].stationarity > 1e-3
+    st = dataclasses.replace(_stacked(scaled), objective_scale=1e-2)
+    assert stacked_check(st, near, np.zeros(2))[1].stationarity < 1e-8
+    assert stacked_check(st, far, np.zeros(2))[1].stationarity > 1e-3
 
 
 def test_optimality_tol_is_validated_and_used():

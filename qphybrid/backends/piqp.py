@@ -13,10 +13,14 @@ from qphybrid.problem import Problem, WarmStart, _Raw
 
 
 class PiqpSolver(QPSolver):
-    """PIQP's ``DenseSolver``: ``setup`` once, ``update`` each step.  Defaults ``eps_abs=1e-9``, ``eps_rel=1e-10``."""
+    """PIQP's ``DenseSolver``: ``setup`` once, ``update`` each step.  Defaults ``eps_abs=1e-11``, ``eps_rel=1e-12``.
+
+    Tighter than PIQP's own: an optimum inside every limit (a load split no limit binds) comes back
+    to 1e-9 of the closed form rather than 4e-8 (tests/test_distribution.py).
+    """
 
     def __init__(self, name: str = "piqp", **options: Any) -> None:
-        opts = {"eps_abs": 1e-9, "eps_rel": 1e-10}
+        opts = {"eps_abs": 1e-11, "eps_rel": 1e-12}
         opts.update(options)
         super().__init__(name, **opts)
         import piqp

@@ -14,8 +14,12 @@ from qphybrid.problem import INF, Problem, WarmStart, _Raw
 #: Settings that make a backend solve the per-step QPs: Clarabel without its own Ruiz equilibration (the QP
 #: layer scales its problems before they reach a solver, :mod:`qphybrid.scaling` and
 #: :mod:`qphybrid.reduction`; equilibrating them again stalls Clarabel at "InsufficientProgress" on the
-#: torque metric's closed-loop QPs, which it solves to 1e-10 without).
-_DEFAULTS: dict[str, dict[str, Any]] = {"clarabel": {"equilibrate_enable": False}}
+#: torque metric's closed-loop QPs, which it solves to 1e-10 without), and to gaps and residuals of 1e-10
+#: rather than its 1e-8: an optimum inside every limit (a load split no limit binds) then comes back to
+#: 1e-9 of the closed form instead of 5e-7 (tests/test_distribution.py).
+_DEFAULTS: dict[str, dict[str, Any]] = {
+    "clarabel": {"equilibrate_enable": False, "tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10}
+}
 
 #: Statuses of a backend whose point the KKT check may still accept (the backend stopped just short of its
 #: own tolerances): Clarabel's "AlmostSolved".
