@@ -178,6 +178,7 @@ class HybridQP:
             active_tol=active_tol,
             solver_options=solver_options,
             limits=tuple(limits),
+            joint_limits=joint_limits,
         )
         self.assembly = assembly
         self.model = assembly.model

@@ -178,6 +178,17 @@ def test_options_are_checked():
     assert math.isclose(HybridQP(asm).joint_limits.horizon[0], 0.05)
 
 
+def test_a_variant_keeps_the_joint_limits_it_was_given():
+    """``HybridQP.variant`` changes only what it is told: joint limits off stay off, custom ones stay."""
+    asm = one_joint()
+    off = HybridQP(asm, joint_limits=False).variant(elimination="none")
+    assert off.joint_limits is None and off.options["elimination"] == "none"
+    custom = JointLimitBounds(asm.joint_limits(), horizon=0.2)
+    kept = HybridQP(asm, joint_limits=custom, torque_limits=3.0).variant(solver="quadprog")
+    assert kept.joint_limits is custom and kept.options["torque_limits"] == 3.0
+    assert kept.options["solver"] == "quadprog"
+
+
 def slide_out_of_reach(joint_limits):
     """Two panda7 arms told to slide the box 0.5 m towards their bases: their wrists (joint 5) would cross."""
     from qphybrid import CooperativeAccelerationLaw
