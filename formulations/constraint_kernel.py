@@ -267,15 +267,8 @@ class BoundRows:
 
     def fill(self) -> None:
         """Both buffers at the current kinematics (world joint Jacobians, velocities, accelerations at 0)."""
-        cs = self._cs
-        model, data = cs.model, cs.data
-        jac, acc = pin.getFrameJacobian, pin.getFrameClassicalAcceleration
-        for fa, fb, Jg, dg in self._welds:
-            np.subtract(jac(model, data, fa, LWA), jac(model, data, fb, LWA), out=Jg)
-            np.subtract(acc(model, data, fa, LWA).vector, acc(model, data, fb, LWA).vector, out=dg)
-        if cs.has_rest:
-            cs.rows_rest(self._J)
-            cs.drift_rest(self._drift)
+        self.fill_J()
+        self.fill_drift()
 
     def fill_J(self) -> None:
         """``J_c`` at the current world joint Jacobians and placements."""

@@ -69,6 +69,7 @@ from formulations.assembly import Assembly
 from formulations.errors import NonFiniteError, ParameterError
 from qphybrid._checks import trusted
 from qphybrid.context import StepContext
+from qphybrid.laws.acceleration import own_kinematics
 from qphybrid.laws.base import Demand, Law, check_same_model
 from qphybrid.laws.constraint_space import GainConditionWarning
 from qphybrid.laws.elastic_contact import ElasticContactTask
@@ -213,11 +214,8 @@ class SurfaceImpedanceLaw(Law):
         """The hard contact-point task (normal and tangent accelerations), from the step's kinematics."""
         t = check_time(t)
         force = m.surface_force(self.contact, type(self).__name__)
-        own = m.model is self.assembly.model
-        data = m.data if own else self.data
-        if not own:
-            pin.forwardKinematics(self.assembly.model, data, m.q, m.v)
-        rec = self._evaluate(t, data, force, m if own else None)
+        data = own_kinematics(m, self.assembly, self.data)
+        rec = self._evaluate(t, data, force, m if data is m.data else None)
         task = trusted(
             ElasticContactTask,
             frame=self.frame_name,
