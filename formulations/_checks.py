@@ -6,6 +6,7 @@ They turn bad input into typed errors that name the value, instead of
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -79,8 +80,13 @@ def as_spd(value: ArrayLike, size: int, name: str, *, allow_psd: bool = False) -
     return arr
 
 
+_FLOATS = (float, np.float64)
+
+
 def finite(value: float, name: str) -> float:
     """Return ``value`` as a finite float (:class:`ShapeError` if not a number, :class:`NonFiniteError` if NaN/inf)."""
+    if type(value) in _FLOATS and math.isfinite(value):  # the common case, on the per-step path
+        return float(value)
     if isinstance(value, str | bytes | bool | np.bool_):
         raise ShapeError(f"{name} must be a number, got {value!r}")
     if np.iscomplexobj(value):

@@ -26,9 +26,8 @@ from typing import NamedTuple, cast
 
 import numpy as np
 
+from formulations.jit import kernel
 from qphybrid.problem import _MAX, INF, Array, Problem
-
-_MIN = np.minimum.reduce
 
 #: A row within this of its side, relative to ``1 + max |row value|`` (as :meth:`Problem.violation`), is on it:
 #: its gap is round-off, whatever its dual.
@@ -223,11 +222,74 @@ def _sides(d: Array, r: Array, lo: Array, hi: Array, floor: float) -> tuple[floa
     return float(wrong), float(up @ gap_hi + down @ gap_lo), float(_MAX(np.abs(d)))
 
 
+@kernel
+def _stacked_sums(
+    C: Array, U: Array, L: Array, P: Array, q: Array, x: Array, d: Array, nb: int, k: int
+) -> tuple[float, float, float, float, float, float, float, float, float, float]:
+    """The sums :func:`stacked_check` needs, in one pass over the rows (compiled).
+
+    Rows ``i < nb`` are the bounds (``r_i = x_i``), then ``C``'s rows; rows ``i >= k`` are
+    equalities (their lower side is ``U_i``).  Returns ``|s|^2`` (``s = P x + q + C^T d`` plus the
+    bound duals), ``|P x|^2``, ``|q|^2``, ``x^T P x``, ``q^T x``, ``max |r_i|``, the largest side
+    violation, ``sum d+_i gap_hi_i + d-_i gap_lo_i`` and ``sum |d_i|`` over the inequality rows
+    (gaps capped at ``INF``), and the number of rows.
+    """
+    n = x.shape[0]
+    m = C.shape[0]
+    s = np.empty(n)
+    px2 = 0.0
+    q2 = 0.0
+    xpx = 0.0
+    qx = 0.0
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            acc += P[i, j] * x[j]
+        px2 += acc * acc
+        q2 += q[i] * q[i]
+        xpx += x[i] * acc
+        qx += q[i] * x[i]
+        s[i] = acc + q[i]
+    r_max = 0.0
+    worst = -np.inf
+    gap = 0.0
+    d_sum = 0.0
+    for i in range(nb + m):
+        if i < nb:
+            ri = x[i]
+            s[i] += d[i]
+        else:
+            row = i - nb
+            ri = 0.0
+            for j in range(n):
+                ri += C[row, j] * x[j]
+            di = d[i]
+            if di != 0.0:
+                for j in range(n):
+                    s[j] += C[row, j] * di
+        r_max = max(r_max, abs(ri))
+        hi = U[i] - ri
+        lo = ri - (U[i] if i >= k else L[i])
+        worst = max(worst, -hi, -lo)
+        if i < k:
+            di = d[i]
+            if di > 0.0:
+                gap += di * min(abs(hi), INF)
+                d_sum += di
+            elif di < 0.0:
+                gap -= di * min(abs(lo), INF)
+                d_sum -= di
+    s2 = 0.0
+    for i in range(n):
+        s2 += s[i] * s[i]
+    return s2, px2, q2, xpx, qx, r_max, worst, gap, d_sum, float(nb + m)
+
+
 def stacked_check(problem: Problem, x: Array, d: Array) -> tuple[float, KKT]:
     """``(violation, kkt)`` of a :meth:`Problem.stacked` problem with all its duals ``d`` in its order, fast.
 
-    The same measures as :meth:`Problem.violation` and :func:`kkt_residuals` in about a dozen
-    vector operations (the controller's path), with two differences: stationarity is measured
+    The same measures as :meth:`Problem.violation` and :func:`kkt_residuals` in one compiled pass
+    (the controller's path; :func:`_stacked_sums`), with two differences: stationarity is measured
     in 2-norms (``|s| / max(|P x|, |q|)``), and a dual that pushes against an absent side counts
     as a duality gap of ``|d_i| * 1e30`` (so it fails complementarity) rather than separately,
     ``dual_feasibility`` being reported as 0.  A caller that needs the
@@ -235,35 +297,17 @@ def stacked_check(problem: Problem, x: Array, d: Array) -> tuple[float, KKT]:
     """
     C, U, L, nb = cast(tuple[Array, Array, Array, int], problem._stacked)
     k = nb + problem.m_in
-    L[k:] = U[k:]
-    Cx = C @ x
-    r = np.concatenate((x, Cx)) if nb else Cx
-    gh = U - r
-    gl = r - L
-    Px = problem.P @ x
-    q = problem.q
-    s = Px + q
-    s += C.T @ d[nb:]
-    if nb:
-        s += d[:nb]
-    big = max(float(Px @ Px), float(q @ q))  # 2-norms here: as scale-free, and cheaper
+    s2, px2, q2, xpx, qx, r_max, worst, gap, d_sum, rows = _stacked_sums(C, U, L, problem.P, problem.q, x, d, nb, k)
+    big = max(px2, q2)  # 2-norms here: as scale-free, and cheaper
     if problem.objective_scale:
         big = max(big, gradient_floor(problem) ** 2)
-    worst_s = float(s @ s)
-    stat = math.sqrt(worst_s / big) if big > 0.0 else math.sqrt(worst_s)
-    if not r.size:
+    stat = math.sqrt(s2 / big) if big > 0.0 else math.sqrt(s2)
+    if not rows:
         return 0.0, KKT(stat, 0.0, 0.0)
-    scale_r = 1.0 + float(_MAX(np.abs(r)))
-    worst = -float(_MIN(np.minimum(gh, gl)))
+    scale_r = 1.0 + r_max
     viol = 0.0 if worst <= 0.0 else worst / scale_r
-    di = d[:k]  # inequality rows and bounds only: an equality row is active whatever its dual
-    up = np.maximum(di, 0.0)
-    down = up - di
-    gh, gl = gh[:k], gl[:k]
-    np.minimum(np.abs(gh, out=gh), INF, out=gh)
-    np.minimum(np.abs(gl, out=gl), INF, out=gl)
     # gaps below ON_SIDE * scale_r are round-off: take that much off every dual's gap (a lower bound of
     # sum |d_i| max(gap_i - floor, 0), off by at most floor * sum |d_i|)
-    gap = max(float(up @ gh + down @ gl) - ON_SIDE * scale_r * float(up.sum() + down.sum()), 0.0)
-    size = max(abs(float(x @ Px)), abs(float(q @ x)), problem.objective_scale or 0.0)
+    gap = max(gap - ON_SIDE * scale_r * d_sum, 0.0)
+    size = max(abs(xpx), abs(qx), problem.objective_scale or 0.0)
     return viol, KKT(stat, 0.0, gap / size if size > 0.0 else gap)

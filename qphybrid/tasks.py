@@ -13,7 +13,7 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, cast
 
 import numpy as np
 import pinocchio as pin
@@ -78,7 +78,8 @@ class AccelerationTask(ABC):
         if rows is None:
             return J6, err
         if rows.ndim == 1:
-            return J6[rows], err[rows]
+            idx = cast(IntArray, rows)
+            return J6[idx], err[idx]
         return rows @ J6, rows @ err
 
 

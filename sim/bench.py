@@ -14,7 +14,7 @@ from __future__ import annotations
 import functools
 import timeit
 from collections.abc import Callable
-from typing import Literal
+from typing import Any, Literal
 
 import daqp
 import numpy as np
@@ -115,7 +115,7 @@ def plant_stepper(
 def baseline_stepper(scene: tuple) -> Callable[[], None]:
     asm, q, v, tau = scene
     base = PinocchioRK4(asm, PLANT_DT)
-    state = [q.copy(), v.copy(), 0]
+    state: list[Any] = [q.copy(), v.copy(), 0]
 
     def step():
         state[2] += 1

@@ -161,7 +161,7 @@ def test_the_fast_check_of_stacked_problems_measures_the_same():
     d = np.concatenate([res.z, res.y])
     viol, fast = stacked_check(prob, res.x, d)
     full, _ = kkt_residuals(prob, res.x, res.y, res.z, None)
-    assert viol == prob.violation(res.x)
+    assert viol == pytest.approx(prob.violation(res.x), abs=1e-14)  # both round-off: sums in another order
     assert max(fast) < 1e-12 and max(full) < 1e-12
     # a moved point: both see the same stationarity and complementarity
     x = res.x + 1e-3
@@ -175,6 +175,52 @@ def test_the_fast_check_of_stacked_problems_measures_the_same():
     lone = _stacked(one)
     _, fast = stacked_check(lone, np.array([1.5]), np.array([-0.5, 0.0]))
     assert fast.complementarity > 1e20
+
+
+def _check_by_formula(prob: Problem, x: np.ndarray, d: np.ndarray) -> tuple[float, float, float]:
+    """``stacked_check``'s three figures written out in NumPy from its docstring (the reference)."""
+    C, U, L, nb = prob._stacked
+    k = nb + prob.m_in
+    lo = np.where(np.arange(U.size) >= k, U, L)
+    r = np.concatenate((x, C @ x))[-U.size :] if nb else C @ x
+    Px = prob.P @ x
+    s = Px + prob.q + C.T @ d[nb:] + np.concatenate((d[:nb], np.zeros(x.size - nb)))
+    stat = np.linalg.norm(s) / max(np.linalg.norm(Px), np.linalg.norm(prob.q))
+    scale = 1.0 + np.abs(r).max()
+    viol = max(0.0, (r - U).max(), (lo - r).max()) / scale
+    up, down = np.maximum(d[:k], 0.0), np.maximum(-d[:k], 0.0)
+    gap_hi = np.minimum(np.abs(U - r)[:k], 1e30)
+    gap_lo = np.minimum(np.abs(r - lo)[:k], 1e30)
+    gap = max(up @ gap_hi + down @ gap_lo - 1e-10 * scale * (up + down).sum(), 0.0)
+    return viol, stat, gap / max(abs(x @ Px), abs(prob.q @ x))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_compiled_check_equals_its_formulas_with_bounds_and_both_sides(seed):
+    from qphybrid.optimality import stacked_check
+
+    rng = np.random.default_rng(seed)
+    base = random_problem(seed)
+    n = base.n
+    st = Problem.stacked(n, base.m_eq, base.m_in, bounds=seed % 2 == 0)
+    for name in ("P", "q", "A", "b", "G", "h"):
+        getattr(st, name)[:] = getattr(base, name)
+    st.h_lower[:] = np.where(rng.random(base.m_in) < 0.5, -np.inf, st.h - 3.0)  # one- and two-sided rows
+    if st.lb is not None:
+        st.lb[:] = -1.0
+        st.ub[:] = np.where(rng.random(n) < 0.3, np.inf, 1.0)
+    x = rng.normal(size=n)  # not the optimum: every term is nonzero
+    nb = n if st.lb is not None else 0
+    d = rng.normal(size=nb + base.m_in + base.m_eq)
+    k = nb + base.m_in
+    U, L = st._stacked[1][:k], st._stacked[2][:k]
+    d[:k] = np.where(np.isfinite(L) & (np.isinf(U) | (d[:k] < 0)), -np.abs(d[:k]), np.abs(d[:k]))  # no open side
+    viol, kkt = stacked_check(st, x, d)
+    ref_viol, ref_stat, ref_gap = _check_by_formula(st, x, d)
+    assert viol == pytest.approx(ref_viol, rel=1e-12, abs=1e-15)
+    assert kkt.stationarity == pytest.approx(ref_stat, rel=1e-12)
+    assert kkt.complementarity == pytest.approx(ref_gap, rel=1e-12)
+    assert viol > 0.0 and kkt.stationarity > 1e-3 and 1e-3 < kkt.complementarity < 1e6  # no open side: a real gap
 
 
 def test_a_controller_uses_the_fallback_solver_it_is_given(registered):  # noqa: F811

@@ -40,7 +40,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass, fields
-from typing import Final
+from typing import Final, cast
 
 import numpy as np
 import pinocchio as pin
@@ -242,7 +242,7 @@ def closed_posture(kin: tuple[int, float, float, float, float, float, float]) ->
     a, b = np.array(start[2:]), np.array(kin[2:])
     n_steps = max(1, math.ceil(float(np.abs(b - a).max()) / _STEP))
     for k in range(1, n_steps + 1):
-        target = (ndof, w, *(a + (b - a) * k / n_steps))
+        target = cast(tuple[int, float, float, float, float, float, float], (ndof, w, *(a + (b - a) * k / n_steps)))
         q = closed_configuration(asm, q, _object_pose(target, 0.0))
     arm_q = np.concatenate([q[asm.arm_q[name]] for name in ARMS])
     return tuple(float(v) for v in arm_q)
