@@ -48,6 +48,7 @@ from scipy.linalg.blas import daxpy, dsyrk, dtrsm, dtrsv
 from scipy.linalg.lapack import dpotrf, dpotrs
 
 from formulations.constraint_kernel import ConstraintKernel
+from formulations.jit import kernel
 from sim.contacts import ElasticContacts
 from sim.disturbances import Disturbance
 from sim.numerics import NONE, NONE2, FloatArray, Guard
@@ -55,6 +56,10 @@ from sim.unilateral import UnilateralContacts
 
 #: Relative regularization of the Schur complement J M^-1 J^T (times its mean diagonal).
 SCHUR_REGULARIZATION = 1e-10
+#: The stages use Pinocchio's unregularized solve while the Schur complement's eigenvalues span less than
+#: this ratio at calibration, and while its answer meets the constraint rows to DIRECT_TOLERANCE (relative).
+DIRECT_CONDITION = 1e-8
+DIRECT_TOLERANCE = 1e-9
 WORLD = pin.Convention.WORLD
 
 
@@ -130,6 +135,7 @@ class KKT:
         self.kin = bool(self.nc or contacts)
         self.eps = 0.0
         self.epsI = np.zeros((self.nc, self.nc))
+        self.direct = False  # set by calibrate
         self._zero_v = np.zeros(self.nv)
         self._evaluations: list[Evaluation] = []
         self._stage = self.new_evaluation()  # scratch of accel (a stage keeps none of it)
@@ -179,6 +185,7 @@ class KKT:
         if not self.nc:
             self.eps = 0.0
             self.epsI = np.zeros((0, 0))
+            self.direct = False
             return
         model, data = self.model, self.data
         pin.forwardKinematics(model, data, q)
@@ -187,32 +194,37 @@ class KKT:
         J = np.zeros((self.nc, self.nv))
         self.constraints.rows(J, None)
         M = np.asarray(pin.crba(model, data, q), dtype=float)
-        scale = float(np.mean(np.einsum("ij,ji->i", J, np.linalg.solve(M, J.T))))
+        S = J @ np.linalg.solve(M, J.T)
+        scale = float(np.mean(np.diag(S)))
         self.eps = SCHUR_REGULARIZATION * (scale if scale > 0.0 and math.isfinite(scale) else 1.0)
+        eig = np.linalg.eigvalsh(0.5 * (S + S.T)) if np.isfinite(S).all() else np.zeros(1)
+        # independent rows with margin: the stages may take Pinocchio's unregularized solve (see accel)
+        self.direct = bool(eig[0] > DIRECT_CONDITION * eig[-1] > 0.0)
         self.epsI = self.eps * np.eye(self.nc)
         for E in self._evaluations:
             E.C[: self.nc, : self.nc] = self.epsI
 
     # ------------------------------------------------------------------ the two halves of a solve
-    def evaluate(self, E: Evaluation, q: FloatArray, v: FloatArray) -> None:
+    def evaluate(self, E: Evaluation, q: FloatArray, v: FloatArray, *, factor: bool = True) -> None:
         """The torque-independent terms at ``(q, v)`` into ``E`` (see :class:`Evaluation`): :meth:`evaluate_position`
         then :meth:`evaluate_velocity`, fused (one loop over the constraints).
 
         ``Phi(q)`` goes into ``E.phi`` with Baumgarte ``kp > 0``; the kinematics
         in ``data`` are left at ``(q, v)`` (frame Jacobians, placements,
-        velocities and accelerations at ``qdd = 0`` readable).
+        velocities and accelerations at ``qdd = 0`` readable).  ``factor=False`` leaves ``M``
+        unfactored (in ``data.M``, for :meth:`solve_direct`).
         """
         model, data, guard = self.model, self.data, self.guard
         if guard.checking:
             guard.check("q", q)
             guard.check("v", v)
-        if self.kin:  # M, and the world joint Jacobians and placements that getFrameJacobian reads
-            c, info = dpotrf(pin.crba(model, data, q, WORLD).T, 1, 0, 1)  # lower, clean=0, overwrite_a
-        else:
-            c, info = dpotrf(pin.crba(model, data, q).T, 1, 0, 1)
-        if info != 0:
-            raise guard.fail("M", None, "M is not positive definite")
-        E.c = c
+        # M, and (with constraints) the world joint Jacobians and placements that getFrameJacobian reads
+        M = pin.crba(model, data, q, WORLD) if self.kin else pin.crba(model, data, q)
+        if factor:
+            c, info = dpotrf(M.T, 1, 0, 1)  # lower, clean=0, overwrite_a
+            if info != 0:
+                raise guard.fail("M", None, "M is not positive definite")
+            E.c = c
         E.h = pin.nonLinearEffects(model, data, q, v)
         if not self.kin:
             return
@@ -324,8 +336,38 @@ class KKT:
         :attr:`last_lambda` (overwritten by the next call).
         """
         E = self._stage
+        out = np.empty(self.nv) if out is None else out
+        if self.direct and not self.guard.checking and not self.unilateral.released.size:
+            self.evaluate(E, q, v, factor=False)
+            if self.solve_direct(E, t, q, v, tau_full, out):
+                return out
         self.evaluate(E, q, v)
-        return self.solve(E, t, q, v, tau_full, np.empty(self.nv) if out is None else out)
+        return self.solve(E, t, q, v, tau_full, out)
+
+    def solve_direct(
+        self, E: Evaluation, t: float, q: FloatArray, v: FloatArray, tau_full: FloatArray, out: FloatArray
+    ) -> bool:
+        """As :meth:`solve`, by Pinocchio's constrained forward dynamics without regularization.
+
+        Right after :meth:`evaluate` at ``(q, v)`` (``data.M`` and ``data.nle`` current).  One C++
+        call (the Cholesky factor of ``M``, the Schur complement and its ``LLT``) instead of the
+        seven LAPACK calls of :meth:`solve`; the two agree to round-off while the rows are
+        independent, which :meth:`calibrate` checks (``direct``).  Returns False, writing
+        nothing, when the answer misses the constraint rows (a factorization broken by nearly
+        dependent rows): the caller then solves with :meth:`solve`.
+        """
+        b = E.b
+        np.copyto(b, tau_full)
+        if E.fe is not None:
+            b += E.fe
+        if self.disturbance is not None or self.damping is not None:
+            self._applied(b, t, q, v)
+        qdd = pin.forwardDynamics(self.model, self.data, b, E.J, E.drift, 0.0)
+        if not _meets_rows(E.J, qdd, E.drift, DIRECT_TOLERANCE):
+            return False
+        out[:] = qdd
+        E.lam[:] = self.data.lambda_c
+        return True
 
     @property
     def last_lambda(self) -> FloatArray:
@@ -341,6 +383,24 @@ class KKT:
             b[self.act] -= tu
         if self.damping is not None:
             b[self.act] -= self.damping * v[self.act]
+
+
+@kernel
+def _meets_rows(J: FloatArray, qdd: FloatArray, drift: FloatArray, tol: float) -> bool:
+    """``|J qdd + drift|_inf <= tol (1 + |drift|_inf + |qdd|_inf)``; False if any value is NaN (compiled)."""
+    q_max = 0.0
+    for j in range(qdd.shape[0]):
+        q_max = max(q_max, abs(qdd[j]))
+    worst = 0.0
+    d_max = 0.0
+    for i in range(J.shape[0]):
+        r = drift[i]
+        for j in range(J.shape[1]):
+            r += J[i, j] * qdd[j]
+        if not abs(r) <= worst:  # NaN included: it stays and fails the test below
+            worst = abs(r)
+        d_max = max(d_max, abs(drift[i]))
+    return worst <= tol * (1.0 + d_max + q_max)
 
 
 __all__ = ["KKT", "SCHUR_REGULARIZATION", "WORLD", "Evaluation"]

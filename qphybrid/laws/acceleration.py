@@ -33,6 +33,7 @@ from formulations.assembly import Assembly
 from formulations.cooperative import check_part3_assembly
 from formulations.errors import NonFiniteError, ParameterError, ShapeError
 from formulations.grasp import grasp_matrix
+from formulations.jit import kernel
 from qphybrid._checks import trusted
 from qphybrid.context import StepContext
 from qphybrid.laws.base import Demand, Law, check_same_model
@@ -299,7 +300,9 @@ class CooperativeAccelerationLaw(Law):
             assert self.f_cl_d is not None
             f_cl_d = self.f_cl_d(t)
         F_cl_d = np.concatenate((f_cl_d, self.lambda_d(t))) if self.lambda_d is not None else f_cl_d
-        f_cl = spd_solve(S.T @ S, S.T @ Fs)  # (S^T S)^-1 S^T F_s, S of full column rank
+        f_cl, ok = _basis_coordinates(S, Fs)  # (S^T S)^-1 S^T F_s, S of full column rank
+        if not ok:  # not numerically positive definite: LU (LinAlgError if singular)
+            f_cl = spd_solve(S.T @ S, S.T @ Fs)
         F_cl = np.concatenate((f_cl, lam)) if self.m else f_cl
         tg = self.targets(t, err, F_cl, F_cl_d)
         rec = _signals(t, err, F_cl, tg, S @ tg.force_star[: self.m_c], None)
@@ -380,6 +383,51 @@ class CooperativeAccelerationLaw(Law):
         """Forget the last record; ``e_F`` back to ``e_F0``."""
         self._last = None
         self.targets.reset()
+
+
+@kernel
+def _basis_coordinates(S: Matrix, F: Vector) -> tuple[Vector, bool]:
+    """``((S^T S)^-1 S^T F, ok)``: the coordinates of ``F``'s part in the range of ``S`` (compiled).
+
+    Normal equations by Cholesky; ``ok`` is False when ``S^T S`` is not numerically positive definite.
+    """
+    n, k = S.shape
+    A = np.zeros((k, k))
+    x = np.zeros(k)
+    for i in range(k):
+        for j in range(i + 1):
+            acc = 0.0
+            for r in range(n):
+                acc += S[r, i] * S[r, j]
+            A[i, j] = acc
+        acc = 0.0
+        for r in range(n):
+            acc += S[r, i] * F[r]
+        x[i] = acc
+    for j in range(k):  # A = L L^T in the lower triangle
+        d = A[j, j]
+        for c in range(j):
+            d -= A[j, c] * A[j, c]
+        if not d > 0.0:
+            return x, False
+        d = np.sqrt(d)
+        A[j, j] = d
+        for i in range(j + 1, k):
+            acc = A[i, j]
+            for c in range(j):
+                acc -= A[i, c] * A[j, c]
+            A[i, j] = acc / d
+    for i in range(k):  # L y = b, then L^T x = y
+        acc = x[i]
+        for c in range(i):
+            acc -= A[i, c] * x[c]
+        x[i] = acc / A[i, i]
+    for i in range(k - 1, -1, -1):
+        acc = x[i]
+        for c in range(i + 1, k):
+            acc -= A[c, i] * x[c]
+        x[i] = acc / A[i, i]
+    return x, True
 
 
 def _tangent_task(frame: str, surface: Any, layout: TaskLayout, target: Vector) -> SurfaceTangentTask:

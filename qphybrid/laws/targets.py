@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from formulations.errors import ParameterError
+from formulations.jit import kernel
 from qphybrid.laws.tasks import DesiredVector, SampledStates, TangentErrors, diagonal_gain
 
 Vector = NDArray[np.float64]
@@ -59,16 +60,42 @@ class ForceMotionTargets:
 
     def __call__(self, t: float, err: TangentErrors, force: Vector, force_d: Vector) -> Targets:
         """The targets at ``t`` from the tangent errors and the measured and desired forces (advances ``e_F``)."""
-        e_force = force - force_d
         dt, st = self.states.base(t)
-        e_int = st["e_F"] + (0.0 if dt is None else dt * e_force)
+        xdd_t, e_force, e_int, force_star = _targets(
+            err.xdd_td, err.ed_t, err.e_t, self.k_v, self.k_p, force, force_d, st["e_F"], dt or 0.0, self.k_f
+        )
         self.states.accept(t, {"e_F": e_int})
-        xdd_t = err.xdd_td - self.k_v * err.ed_t - self.k_p * err.e_t
-        return Targets(xdd_t, force_d, e_force, e_int, force_d - self.k_f * e_int)
+        return Targets(xdd_t, force_d, e_force, e_int, force_star)
 
     def reset(self) -> None:
         """The integral back to its initial value."""
         self.states.reset()
+
+
+@kernel
+def _targets(
+    xdd_td: Vector,
+    ed_t: Vector,
+    e_t: Vector,
+    k_v: Vector,
+    k_p: Vector,
+    force: Vector,
+    force_d: Vector,
+    e_prev: Vector,
+    dt: float,
+    k_f: Vector,
+) -> tuple[Vector, Vector, Vector, Vector]:
+    """``(xdd_t*, e_F, e_F integral, F*)`` of the module's two laws, the integral advanced by ``dt`` (compiled)."""
+    n, m = xdd_td.shape[0], force.shape[0]
+    xdd_t = np.empty(n)
+    for i in range(n):
+        xdd_t[i] = xdd_td[i] - k_v[i] * ed_t[i] - k_p[i] * e_t[i]
+    e_force, e_int, force_star = np.empty(m), np.empty(m), np.empty(m)
+    for i in range(m):
+        e_force[i] = force[i] - force_d[i]
+        e_int[i] = e_prev[i] + dt * e_force[i]
+        force_star[i] = force_d[i] - k_f[i] * e_int[i]
+    return xdd_t, e_force, e_int, force_star
 
 
 class CooperativeForces(NamedTuple):

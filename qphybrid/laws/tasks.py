@@ -38,6 +38,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from formulations._checks import as_matrix, as_spd, as_vector, finite
 from formulations.errors import ParameterError, ShapeError
+from formulations.jit import kernel
 from qphybrid.laws.trajectory import NotTwiceDifferentiableError, Trajectory, TrajectoryPoint, require_trajectory
 
 __all__ = [
@@ -303,24 +304,62 @@ class TangentTask:
         p: TrajectoryPoint = self.trajectory(t)
         if p.qd is None or p.qdd is None:  # excluded by require_trajectory; a misbehaving trajectory
             raise NotTwiceDifferentiableError(f"the trajectory {self.trajectory!r} returned no derivatives at t={t}")
-        k = self.n_positions
         if self.angular == 0:
-            x_t = positions.copy()
-            e_t = x_t - p.q
-            xd_d, xdd_d = p.qd, p.qdd
-        elif self.angular == 1:
+            return TangentErrors(*_tangent_errors(positions, _NONE, False, p.q, p.qd, p.qdd, xd_t, _NONE, _NONE))
+        if self.angular == 1:
+            k = self.n_positions
             theta = planar_angle(R)
-            x_t = np.append(positions, theta)
-            e_t = np.append(positions - p.q[:k], _wrap(theta - float(p.q[k])))
-            xd_d, xdd_d = p.qd, p.qdd
-        else:
-            assert self.orientation is not None
-            o = self.orientation(t)
-            cat = np.concatenate
-            x_t = cat((positions, pin.log3(R)))
-            e_t = cat((positions - p.q, pin.log3(R @ o.R.T)))
-            xd_d, xdd_d = cat((p.qd, o.omega)), cat((p.qdd, o.omega_dot))
-        return TangentErrors(x_t, e_t, xd_t - xd_d, np.asarray(xd_d, dtype=float), np.asarray(xdd_d, dtype=float))
+            angle = np.array([theta, _wrap(theta - float(p.q[k]))])
+            return TangentErrors(*_tangent_errors(positions, angle, False, p.q, p.qd, p.qdd, xd_t, _NONE, _NONE))
+        assert self.orientation is not None
+        o = self.orientation(t)
+        logs = np.concatenate((pin.log3(R), pin.log3(R @ o.R.T)))  # x_t's and e_t's angular rows
+        return TangentErrors(*_tangent_errors(positions, logs, True, p.q, p.qd, p.qdd, xd_t, o.omega, o.omega_dot))
+
+
+_NONE = np.zeros(0)
+
+
+@kernel
+def _tangent_errors(
+    positions: Vector,
+    angle: Vector,
+    spatial: bool,
+    q_d: Vector,
+    qd_d: Vector,
+    qdd_d: Vector,
+    xd_t: Vector,
+    omega_d: Vector,
+    omegadot_d: Vector,
+) -> tuple[Vector, Vector, Vector, Vector, Vector]:
+    """``(x_t, e_t, ed_t, xd_td, xdd_td)`` of :meth:`TangentTask.errors` (compiled).
+
+    ``angle``: none; ``[theta, wrapped theta - theta_d]`` for a planar angle (the trajectory's last
+    row); or, ``spatial``, ``[log3(R), log3(R R_d^T)]`` for an orientation ``R_d`` with rates
+    ``omega_d``, ``omegadot_d``.
+    """
+    k = positions.shape[0]
+    n = xd_t.shape[0]
+    x_t, e_t, ed_t, xd_td, xdd_td = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    for i in range(k):
+        x_t[i] = positions[i]
+        e_t[i] = positions[i] - q_d[i]
+    if spatial:  # the desired angular rates are the orientation's
+        for i in range(3):
+            x_t[k + i] = angle[i]
+            e_t[k + i] = angle[3 + i]
+        for i in range(k):
+            xd_td[i], xdd_td[i] = qd_d[i], qdd_d[i]
+        for i in range(3):
+            xd_td[k + i], xdd_td[k + i] = omega_d[i], omegadot_d[i]
+    else:
+        if angle.size:
+            x_t[k], e_t[k] = angle[0], angle[1]
+        for i in range(n):
+            xd_td[i], xdd_td[i] = qd_d[i], qdd_d[i]
+    for i in range(n):
+        ed_t[i] = xd_t[i] - xd_td[i]
+    return x_t, e_t, ed_t, xd_td, xdd_td
 
 
 # --------------------------------------------------------------------------------------------------

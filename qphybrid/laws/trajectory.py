@@ -29,12 +29,12 @@ from collections.abc import Callable, Sequence
 from typing import NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
-from numpy.polynomial import polynomial as npoly
 from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import CubicSpline
 
 from formulations._checks import as_matrix, as_vector, finite
 from formulations.errors import ParameterError, ShapeError
+from formulations.jit import kernel
 
 __all__ = [
     "CallableTrajectory",
@@ -130,6 +130,25 @@ class Cosine:
         return f"Cosine(amplitude={self.amplitude.tolist()}, omega={self.omega.tolist()})"
 
 
+@kernel
+def _polynomial_point(
+    s: float, c: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """``(p(s), p'(s), p''(s))`` of ``p(s) = sum_k c[k] s^k`` per column, by Horner's rule (compiled)."""
+    deg, dim = c.shape[0] - 1, c.shape[1]
+    q, qd, qdd = np.zeros(dim), np.zeros(dim), np.zeros(dim)
+    for j in range(dim):
+        v = c[deg, j]
+        d1 = 0.0
+        d2 = 0.0
+        for k in range(deg - 1, -1, -1):  # p = c_k + s p, p' = p + s p', p'' = 2 p' + s p''
+            d2 = 2.0 * d1 + s * d2
+            d1 = v + s * d1
+            v = c[k, j] + s * v
+        q[j], qd[j], qdd[j] = v, d1, d2
+    return q, qd, qdd
+
+
 class PolynomialTrajectory:
     """``q_d(t) = sum_k coefficients[k] * (t - t0)**k`` per joint (C^infinity).
 
@@ -151,9 +170,7 @@ class PolynomialTrajectory:
         if self.coefficients.shape[0] == 0 or self.coefficients.shape[1] == 0:
             raise ShapeError(f"coefficients must have shape (degree + 1, dim), got {self.coefficients.shape}")
         self.t0 = finite(t0, "t0")
-        self._d1 = npoly.polyder(self.coefficients, 1, axis=0)
-        self._d2 = npoly.polyder(self.coefficients, 2, axis=0)
-        self._powers = np.arange(self.coefficients.shape[0], dtype=float)
+        self.coefficients = np.ascontiguousarray(self.coefficients)
         self.hold: tuple[float, float] | None = None
         if hold is not None:
             lo, hi = finite(hold[0], "hold[0]"), finite(hold[1], "hold[1]")
@@ -197,9 +214,7 @@ class PolynomialTrajectory:
         return int(self.coefficients.shape[1])
 
     def _poly(self, t: float) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-        s = np.power(t - self.t0, self._powers)  # [1, s, s^2, ...]
-        n = s.size
-        return s @ self.coefficients, s[: max(n - 1, 1)] @ self._d1, s[: max(n - 2, 1)] @ self._d2
+        return _polynomial_point(t - self.t0, self.coefficients)
 
     def __call__(self, t: float) -> TrajectoryPoint:
         """``(q_d, qd_d, qdd_d)`` at ``t`` (held constant outside ``hold`` if given)."""
