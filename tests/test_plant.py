@@ -229,6 +229,58 @@ def test_redundant_constraints_give_the_minimum_norm_split_instead_of_a_crash():
     assert set(forces) == {"contact0", "contact1"}
 
 
+def test_redundant_rows_keep_the_regularized_solve_in_every_stage():
+    wall = wall_x(A_WALL)
+    double = Assembly([Arm(planar_two_link(), "arm")], surfaces=[Contact(wall, frame="arm/tool")] * 2)
+    single = Assembly([Arm(planar_two_link(), "arm")], surfaces=[Contact(wall, frame="arm/tool")])
+    q = wall_q(A_WALL, 0.6)
+    assert Plant(single, 1e-3, q0=q)._kkt.direct  # one row: independent
+    assert not Plant(double, 1e-3, q0=q)._kkt.direct  # two equal rows: a singular Schur complement
+
+
+def _box_run(direct: bool | None, steps: int = 40) -> tuple[np.ndarray, np.ndarray, int]:
+    """A free run of the two arms with the box on the table; the stages' solver forced, and their count."""
+    import sim.kkt as kkt_module
+
+    asm = two_arms_box_on_table()
+    q = two_arms_box_q(asm)
+    plant = Plant(asm, 1e-3, q0=q, check_stability=False)
+    kkt = plant._kkt
+    assert kkt.direct  # independent rows: the stages take Pinocchio's solve by default
+    calls = [0]
+    original = kkt.solve_direct
+
+    def counted(*args):
+        calls[0] += 1
+        return original(*args)
+
+    kkt.solve_direct = counted
+    if direct is False:
+        kkt.direct = False
+    tol = kkt_module.DIRECT_TOLERANCE
+    if direct is None:  # every direct answer refused: the fall-back path in every stage
+        kkt_module.DIRECT_TOLERANCE = -1.0
+    try:
+        tau = np.zeros(plant.n_actuated)
+        for _ in range(steps):
+            plant.step(tau)
+    finally:
+        kkt_module.DIRECT_TOLERANCE = tol
+    return plant.state.q.copy(), plant.state.v.copy(), calls[0]
+
+
+def test_the_stages_direct_solve_equals_the_regularized_one_and_its_fall_back():
+    q_d, v_d, n_d = _box_run(True)
+    q_l, v_l, n_l = _box_run(False)
+    q_f, v_f, n_f = _box_run(None)
+    assert n_d == n_f == 3 * 40 and n_l == 0  # three of the four RK4 stages, every step
+    np.testing.assert_allclose(q_d, q_l, rtol=0, atol=1e-11)
+    np.testing.assert_allclose(v_d, v_l, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(q_f, q_l)  # refused: exactly the regularized path
+    np.testing.assert_array_equal(v_f, v_l)
+    assert np.abs(v_d).max() > 1e-3  # the arms moved (fell): the runs compared real dynamics
+
+
 @pytest.mark.parametrize("scene", ["box_on_table", "planar_weld", "sphere"])
 def test_fast_constraint_rows_equal_formulations_constraint_terms(scene):
     """The plant's unchecked rows (J_c, J_c' qd, Phi) equal formulations.dynamics, also off the manifold."""
