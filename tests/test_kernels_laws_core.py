@@ -87,7 +87,9 @@ def test_targets_are_the_seed_formulas(n, m):
     rng = np.random.default_rng(n + m)
     xdd_td, ed, e, kv, kp = (rng.normal(size=n) for _ in range(5))
     F, Fd, e0, kf = (rng.normal(size=m) for _ in range(4))
-    xdd, e_force, e_int, F_star = _targets(xdd_td, ed, e, kv, kp, F, Fd, e0, 1e-3, kf)
+    xdd, forces = np.empty(n), np.empty((3, m))
+    _targets(xdd_td, ed, e, kv, kp, F, Fd, e0, 1e-3, kf, xdd, forces)
+    e_force, e_int, F_star = forces
     np.testing.assert_allclose(xdd, xdd_td - kv * ed - kp * e, rtol=1e-15)  # Part II eq 32
     np.testing.assert_allclose(e_force, F - Fd, rtol=1e-15)
     np.testing.assert_allclose(e_int, e0 + 1e-3 * (F - Fd), rtol=1e-15)  # the integral, one sample on

@@ -61,11 +61,24 @@ class ForceMotionTargets:
     def __call__(self, t: float, err: TangentErrors, force: Vector, force_d: Vector) -> Targets:
         """The targets at ``t`` from the tangent errors and the measured and desired forces (advances ``e_F``)."""
         dt, st = self.states.base(t)
-        xdd_t, e_force, e_int, force_star = _targets(
-            err.xdd_td, err.ed_t, err.e_t, self.k_v, self.k_p, force, force_d, st["e_F"], dt or 0.0, self.k_f
+        xdd_t = np.empty(err.xdd_td.shape[0])
+        forces = np.empty((3, force.shape[0]))  # e_F, its integral, F*
+        _targets(
+            err.xdd_td,
+            err.ed_t,
+            err.e_t,
+            self.k_v,
+            self.k_p,
+            force,
+            force_d,
+            st["e_F"],
+            dt or 0.0,
+            self.k_f,
+            xdd_t,
+            forces,
         )
-        self.states.accept(t, {"e_F": e_int})
-        return Targets(xdd_t, force_d, e_force, e_int, force_star)
+        self.states.accept(t, {"e_F": forces[1]})
+        return Targets(xdd_t, force_d, forces[0], forces[1], forces[2])
 
     def reset(self) -> None:
         """The integral back to its initial value."""
@@ -84,18 +97,18 @@ def _targets(
     e_prev: Vector,
     dt: float,
     k_f: Vector,
-) -> tuple[Vector, Vector, Vector, Vector]:
-    """``(xdd_t*, e_F, e_F integral, F*)`` of the module's two laws, the integral advanced by ``dt`` (compiled)."""
-    n, m = xdd_td.shape[0], force.shape[0]
-    xdd_t = np.empty(n)
-    for i in range(n):
+    xdd_t: Vector,
+    forces: NDArray[np.float64],
+) -> None:
+    """``xdd_t*`` into ``xdd_t``, and ``e_F``, its integral advanced by ``dt`` and ``F*`` into the rows of ``forces``
+    (the module's two laws; compiled)."""
+    for i in range(xdd_td.shape[0]):
         xdd_t[i] = xdd_td[i] - k_v[i] * ed_t[i] - k_p[i] * e_t[i]
-    e_force, e_int, force_star = np.empty(m), np.empty(m), np.empty(m)
-    for i in range(m):
-        e_force[i] = force[i] - force_d[i]
-        e_int[i] = e_prev[i] + dt * e_force[i]
-        force_star[i] = force_d[i] - k_f[i] * e_int[i]
-    return xdd_t, e_force, e_int, force_star
+    for i in range(force.shape[0]):
+        e = force[i] - force_d[i]
+        forces[0, i] = e
+        forces[1, i] = e_prev[i] + dt * e
+        forces[2, i] = force_d[i] - k_f[i] * forces[1, i]
 
 
 class CooperativeForces(NamedTuple):

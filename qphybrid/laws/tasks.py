@@ -304,17 +304,19 @@ class TangentTask:
         p: TrajectoryPoint = self.trajectory(t)
         if p.qd is None or p.qdd is None:  # excluded by require_trajectory; a misbehaving trajectory
             raise NotTwiceDifferentiableError(f"the trajectory {self.trajectory!r} returned no derivatives at t={t}")
+        out = np.empty((5, self.dim))  # the rows of TangentErrors
         if self.angular == 0:
-            return TangentErrors(*_tangent_errors(positions, _NONE, False, p.q, p.qd, p.qdd, xd_t, _NONE, _NONE))
-        if self.angular == 1:
-            k = self.n_positions
+            _tangent_errors(positions, _NONE, False, p.q, p.qd, p.qdd, xd_t, _NONE, _NONE, out)
+        elif self.angular == 1:
             theta = planar_angle(R)
-            angle = np.array([theta, _wrap(theta - float(p.q[k]))])
-            return TangentErrors(*_tangent_errors(positions, angle, False, p.q, p.qd, p.qdd, xd_t, _NONE, _NONE))
-        assert self.orientation is not None
-        o = self.orientation(t)
-        logs = np.concatenate((pin.log3(R), pin.log3(R @ o.R.T)))  # x_t's and e_t's angular rows
-        return TangentErrors(*_tangent_errors(positions, logs, True, p.q, p.qd, p.qdd, xd_t, o.omega, o.omega_dot))
+            angle = np.array([theta, _wrap(theta - float(p.q[self.n_positions]))])
+            _tangent_errors(positions, angle, False, p.q, p.qd, p.qdd, xd_t, _NONE, _NONE, out)
+        else:
+            assert self.orientation is not None
+            o = self.orientation(t)
+            logs = np.concatenate((pin.log3(R), pin.log3(R @ o.R.T)))  # x_t's and e_t's angular rows
+            _tangent_errors(positions, logs, True, p.q, p.qd, p.qdd, xd_t, o.omega, o.omega_dot, out)
+        return TangentErrors(out[0], out[1], out[2], out[3], out[4])
 
 
 _NONE = np.zeros(0)
@@ -331,8 +333,9 @@ def _tangent_errors(
     xd_t: Vector,
     omega_d: Vector,
     omegadot_d: Vector,
-) -> tuple[Vector, Vector, Vector, Vector, Vector]:
-    """``(x_t, e_t, ed_t, xd_td, xdd_td)`` of :meth:`TangentTask.errors` (compiled).
+    out: Matrix,
+) -> None:
+    """The rows ``(x_t, e_t, ed_t, xd_td, xdd_td)`` of :meth:`TangentTask.errors` into ``out`` (compiled).
 
     ``angle``: none; ``[theta, wrapped theta - theta_d]`` for a planar angle (the trajectory's last
     row); or, ``spatial``, ``[log3(R), log3(R R_d^T)]`` for an orientation ``R_d`` with rates
@@ -340,7 +343,7 @@ def _tangent_errors(
     """
     k = positions.shape[0]
     n = xd_t.shape[0]
-    x_t, e_t, ed_t, xd_td, xdd_td = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    x_t, e_t, ed_t, xd_td, xdd_td = out[0], out[1], out[2], out[3], out[4]
     for i in range(k):
         x_t[i] = positions[i]
         e_t[i] = positions[i] - q_d[i]
@@ -359,7 +362,6 @@ def _tangent_errors(
             xd_td[i], xdd_td[i] = qd_d[i], qdd_d[i]
     for i in range(n):
         ed_t[i] = xd_t[i] - xd_td[i]
-    return x_t, e_t, ed_t, xd_td, xdd_td
 
 
 # --------------------------------------------------------------------------------------------------
