@@ -22,7 +22,8 @@ from qphybrid.laws.trajectory import PolynomialTrajectory, _polynomial_point
 def test_polynomial_point_equals_numpys_derivatives(deg, dim):
     c = np.random.default_rng(deg).normal(size=(deg + 1, dim))
     for s in (0.0, 0.37, -1.2, 3.0):
-        got = _polynomial_point(s, c)
+        got = np.empty((3, dim))
+        _polynomial_point(s, c, got)
         for k in range(3):
             ref = npoly.polyval(s, npoly.polyder(c, k, axis=0)) if deg >= k else np.zeros(dim)
             np.testing.assert_allclose(got[k], ref, rtol=1e-13, atol=1e-13)

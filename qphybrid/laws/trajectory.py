@@ -131,13 +131,11 @@ class Cosine:
 
 
 @kernel
-def _polynomial_point(
-    s: float, c: NDArray[np.float64]
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """``(p(s), p'(s), p''(s))`` of ``p(s) = sum_k c[k] s^k`` per column, by Horner's rule (compiled)."""
-    deg, dim = c.shape[0] - 1, c.shape[1]
-    q, qd, qdd = np.zeros(dim), np.zeros(dim), np.zeros(dim)
-    for j in range(dim):
+def _polynomial_point(s: float, c: NDArray[np.float64], out: NDArray[np.float64]) -> None:
+    """``(p(s), p'(s), p''(s))`` of ``p(s) = sum_k c[k] s^k`` per column into ``out``'s rows, by Horner's rule
+    (compiled)."""
+    deg = c.shape[0] - 1
+    for j in range(c.shape[1]):
         v = c[deg, j]
         d1 = 0.0
         d2 = 0.0
@@ -145,8 +143,7 @@ def _polynomial_point(
             d2 = 2.0 * d1 + s * d2
             d1 = v + s * d1
             v = c[k, j] + s * v
-        q[j], qd[j], qdd[j] = v, d1, d2
-    return q, qd, qdd
+        out[0, j], out[1, j], out[2, j] = v, d1, d2
 
 
 class PolynomialTrajectory:
@@ -213,8 +210,11 @@ class PolynomialTrajectory:
         """Number of joint coordinates."""
         return int(self.coefficients.shape[1])
 
-    def _poly(self, t: float) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-        return _polynomial_point(t - self.t0, self.coefficients)
+    def _poly(self, t: float) -> NDArray[np.float64]:
+        """The rows ``q, qd, qdd`` of the polynomial at ``t``."""
+        out = np.empty((3, self.coefficients.shape[1]))
+        _polynomial_point(t - self.t0, self.coefficients, out)
+        return out
 
     def __call__(self, t: float) -> TrajectoryPoint:
         """``(q_d, qd_d, qdd_d)`` at ``t`` (held constant outside ``hold`` if given)."""
@@ -222,7 +222,8 @@ class PolynomialTrajectory:
         if self.hold is not None and not self.hold[0] <= t <= self.hold[1]:
             q = self._poly(min(max(t, self.hold[0]), self.hold[1]))[0]
             return TrajectoryPoint(q, np.zeros(self.dim), np.zeros(self.dim))
-        return TrajectoryPoint(*self._poly(t))
+        q, qd, qdd = self._poly(t)
+        return TrajectoryPoint(q, qd, qdd)
 
 
 class Spline:
