@@ -37,6 +37,7 @@ from scipy.linalg import LinAlgError, cho_factor, cho_solve
 
 from formulations._checks import as_matrix, as_spd, as_vector, finite, positive, real_array
 from formulations.errors import NonFiniteError, ParameterError, ShapeError, SingularGraspError, UnknownNameError
+from formulations.jit import kernel
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.intp]
@@ -132,62 +133,149 @@ def grasp_matrix(offsets: ArrayLike, kinds: Sequence[str] | None = None) -> Arra
 def grasp_matrix_unchecked(r: Array, kinds: tuple[str, ...]) -> Array:
     """:func:`grasp_matrix` without its checks: ``r`` a finite float ``(v, 3)``/``(v, 2)`` array, ``kinds`` a tuple.
 
-    For the per-step path, where the offsets come from the model's own kinematics.
+    For the per-step path, where the offsets come from the model's own kinematics (one compiled
+    call, :func:`_grasp_matrix_kernel`).
     """
-    Q, pos, pos_src, neg, neg_src = _grasp_layout(kinds, r.shape[1])
-    Q = Q.copy()
-    flat, rf = Q.reshape(-1), r.reshape(-1)
-    flat[pos] = rf[pos_src]
-    flat[neg] = -rf[neg_src]
-    return Q
+    return _grasp_matrix_kernel(r, _weld_mask(kinds))
 
 
 @functools.lru_cache(maxsize=64)
-def _grasp_layout(kinds: tuple[str, ...], dim: int) -> tuple[Array, IntArray, IntArray, IntArray, IntArray]:
-    """The constant part of ``Q_s`` for these grasps, and where the offsets go (flat indices).
+def _weld_mask(kinds: tuple[str, ...]) -> NDArray[np.bool_]:
+    """``kinds[i] == "weld"`` per grasp, as the array :func:`_grasp_matrix_kernel` reads (read-only)."""
+    mask = np.array([k == "weld" for k in kinds], dtype=np.bool_)
+    mask.flags.writeable = False
+    return mask
 
-    Spatial block at column ``c``: ``Q[3:6, c:c+3] = skew(r_i)``, i.e. ``-z, y`` in row 3,
-    ``z, -x`` in row 4, ``-y, x`` in row 5; planar: ``-r_y, r_x`` in row 2.  Returns
-    ``(template, pos, pos_src, neg, neg_src)``: ``Q.flat[pos] = r.flat[pos_src]`` and
-    ``Q.flat[neg] = -r.flat[neg_src]`` (``r`` of shape ``(v, dim)``).
+
+@kernel
+def _grasp_matrix_kernel(r: Array, weld: NDArray[np.bool_]) -> Array:
+    """``Q_s = [Q_1 ... Q_v]`` of :func:`grasp_matrix` (seed Part III eqs 8, 9, 15, sign corrected), compiled.
+
+    Spatial block at column ``c``: ``Q[0:3, c:c+3] = I3`` and ``Q[3:6, c:c+3] = skew(r_i)``
+    (``-z, y`` in row 3, ``z, -x`` in row 4, ``-y, x`` in row 5), plus ``Q[3:6, c+3:c+6] = I3``
+    for a weld; planar: ``Q[0:2, c:c+2] = I2``, ``-r_y, r_x`` in row 2, plus ``Q[2, c+2] = 1``
+    for a weld.
     """
-    sizes = _block_sizes(kinds, dim)
-    rows = 6 if dim == 3 else 3
-    ncol = sum(sizes)
-    Q = np.zeros((rows, ncol))
-    pos: list[int] = []
-    pos_src: list[int] = []
-    neg: list[int] = []
-    neg_src: list[int] = []
-    col = 0
-    for i, n in enumerate(sizes):
-        x, y, z = (dim * i, dim * i + 1, dim * i + 2)
-        if dim == 3:
-            Q[0, col] = Q[1, col + 1] = Q[2, col + 2] = 1.0
-            if n == 6:
-                Q[3, col + 3] = Q[4, col + 4] = Q[5, col + 5] = 1.0
-            for row, c, src, sign in (
-                (3, 1, z, -1),
-                (3, 2, y, 1),
-                (4, 0, z, 1),
-                (4, 2, x, -1),
-                (5, 0, y, -1),
-                (5, 1, x, 1),
-            ):
-                (pos if sign > 0 else neg).append(row * ncol + col + c)
-                (pos_src if sign > 0 else neg_src).append(src)
+    v, dim = r.shape
+    spatial = dim == 3
+    ncol = 0
+    for i in range(v):
+        if spatial:
+            ncol += 6 if weld[i] else 3
         else:
-            Q[0, col] = Q[1, col + 1] = 1.0
-            if n == 3:
-                Q[2, col + 2] = 1.0
-            neg.append(2 * ncol + col)
-            neg_src.append(y)
-            pos.append(2 * ncol + col + 1)
-            pos_src.append(x)
-        col += n
-    Q.flags.writeable = False
-    idx = [np.asarray(a, dtype=np.intp) for a in (pos, pos_src, neg, neg_src)]
-    return Q, idx[0], idx[1], idx[2], idx[3]
+            ncol += 3 if weld[i] else 2
+    Q = np.zeros((6 if spatial else 3, ncol))
+    c = 0
+    for i in range(v):
+        if spatial:
+            x, y, z = r[i, 0], r[i, 1], r[i, 2]
+            Q[0, c] = 1.0
+            Q[1, c + 1] = 1.0
+            Q[2, c + 2] = 1.0
+            Q[3, c + 1] = -z
+            Q[3, c + 2] = y
+            Q[4, c] = z
+            Q[4, c + 2] = -x
+            Q[5, c] = -y
+            Q[5, c + 1] = x
+            if weld[i]:
+                Q[3, c + 3] = 1.0
+                Q[4, c + 4] = 1.0
+                Q[5, c + 5] = 1.0
+                c += 6
+            else:
+                c += 3
+        else:
+            Q[0, c] = 1.0
+            Q[1, c + 1] = 1.0
+            Q[2, c] = -r[i, 1]
+            Q[2, c + 1] = r[i, 0]
+            if weld[i]:
+                Q[2, c + 2] = 1.0
+                c += 3
+            else:
+                c += 2
+    return Q
+
+
+@kernel
+def _generalized_inverse_kernel(Q: Array, W_inv: Array) -> tuple[Array, bool]:
+    """``(Q_W^+, ok)``: ``Q_W^+ = W^-1 Q^T (Q W^-1 Q^T)^-1`` (seed Part III eq 28), compiled.
+
+    ``W_inv`` of shape ``(0, 0)`` stands for the identity (Moore-Penrose, ``Q^T (Q Q^T)^-1``).
+    ``X = W^-1 Q^T``, then ``A = Q X`` (``k x k``, its upper triangle mirrored) is factored
+    ``A = L L^T`` and ``Q_W^+ = X A^-1`` solved row by row.  ``ok`` is False when a pivot of the
+    Cholesky is not positive (``A`` not numerically positive definite; ``Q_W^+`` is then
+    garbage and the caller takes another way).
+    """
+    k, n = Q.shape
+    X = np.empty((n, k))
+    if W_inv.shape[0] == 0:
+        for i in range(n):
+            for j in range(k):
+                X[i, j] = Q[j, i]
+    else:
+        for i in range(n):
+            for j in range(k):
+                acc = 0.0
+                for m in range(n):
+                    acc += W_inv[i, m] * Q[j, m]
+                X[i, j] = acc
+    L = np.zeros((k, k))
+    for i in range(k):  # A = Q X, symmetric: the upper triangle, read as the lower one of L's input
+        for j in range(i, k):
+            acc = 0.0
+            for m in range(n):
+                acc += Q[i, m] * X[m, j]
+            L[j, i] = acc
+    ok = True
+    for j in range(k):  # Cholesky A = L L^T in place (lower triangle)
+        d = L[j, j]
+        for m in range(j):
+            d -= L[j, m] * L[j, m]
+        if not d > 0.0:
+            ok = False
+            break
+        d = np.sqrt(d)
+        L[j, j] = d
+        for i in range(j + 1, k):
+            acc = L[i, j]
+            for m in range(j):
+                acc -= L[i, m] * L[j, m]
+            L[i, j] = acc / d
+    out = np.empty((n, k))
+    if not ok:
+        return out, False
+    for row in range(n):  # out[row] = A^-1 X[row] (A symmetric): L y = x, then L^T z = y
+        for i in range(k):
+            acc = X[row, i]
+            for m in range(i):
+                acc -= L[i, m] * out[row, m]
+            out[row, i] = acc / L[i, i]
+        for i in range(k - 1, -1, -1):
+            acc = out[row, i]
+            for m in range(i + 1, k):
+                acc -= L[m, i] * out[row, m]
+            out[row, i] = acc / L[i, i]
+    return out, True
+
+
+def generalized_inverse_unchecked(Q: Array, W_inv: Array | None = None) -> Array:
+    """``Q_W^+ = W^-1 Q^T (Q W^-1 Q^T)^-1`` from ``W_inv = W^-1`` (None: Moore-Penrose), without checks.
+
+    The per-step path (seed Part III eq 28): ``Q`` a finite grasp matrix, ``W_inv`` SPD of
+    matching size.  One compiled call (:func:`_generalized_inverse_kernel`); when ``Q W^-1 Q^T``
+    is not numerically positive definite, a dense solve (:func:`numpy.linalg.solve`, which
+    raises ``LinAlgError`` for a singular one).
+    """
+    Qp, ok = _generalized_inverse_kernel(Q, _IDENTITY if W_inv is None else W_inv)
+    if ok:
+        return Qp
+    X = Q.T if W_inv is None else W_inv @ Q.T
+    return np.asarray(np.linalg.solve(Q @ X, X.T).T, dtype=float)
+
+
+_IDENTITY = np.zeros((0, 0))  # W_inv of _generalized_inverse_kernel: the identity
 
 
 # --------------------------------------------------------------------------- rank and null space

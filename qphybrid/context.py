@@ -27,11 +27,10 @@ import pinocchio as pin
 from numpy.typing import NDArray
 
 from formulations._checks import as_vector
-from formulations._linalg import spd_solve
 from formulations.assembly import Assembly
 from formulations.constraint_kernel import LWA, ConstraintKernel
 from formulations.errors import ParameterError, ShapeError, UnknownNameError
-from formulations.grasp import grasp_matrix_unchecked
+from formulations.grasp import generalized_inverse_unchecked, grasp_matrix_unchecked
 from formulations.surfaces import Surface, SurfacePoint
 
 Array = NDArray[np.float64]
@@ -146,17 +145,18 @@ class StepContext:
         key = ("Q+", id(W))
         Qp = self._cache.get(key)
         if Qp is None:
-            Q = self.grasp_matrix
-            if W is None:
-                X = Q.T
-            else:
-                held = self._inverses.get(id(W))
-                if held is None or held[0] is not W:
-                    held = (W, np.asarray(np.linalg.inv(W), dtype=float))
-                    self._inverses[id(W)] = held
-                X = held[1] @ Q.T
-            Qp = self._cache[key] = spd_solve(Q @ X, X.T).T  # Q X is SPD for a full-rank Q
+            Qp = self._cache[key] = generalized_inverse_unchecked(self.grasp_matrix, self.metric_inverse(W))
         return Qp
+
+    def metric_inverse(self, W: Array | None) -> Array | None:
+        """``W^-1`` of a constant metric (None for None), computed once per context."""
+        if W is None:
+            return None
+        held = self._inverses.get(id(W))
+        if held is None or held[0] is not W:
+            held = (W, np.asarray(np.linalg.inv(W), dtype=float))
+            self._inverses[id(W)] = held
+        return held[1]
 
     def internal_projector(self, W: Array | None = None) -> Array:
         """``P_W = I - Q_W^+ Q_s``: the internal part of the stacked wrenches in the metric ``F^T W F``.

@@ -18,7 +18,8 @@ from numpy.typing import ArrayLike, NDArray
 from formulations._checks import as_vector
 from formulations.assembly import Assembly, ConstraintBlock
 from formulations.errors import ParameterError, ShapeError, UnknownNameError
-from formulations.grasp import grasp_matrix, grasp_matrix_unchecked, null_space
+from formulations.grasp import grasp_matrix, null_space
+from formulations.jit import kernel
 from qphybrid.context import StepContext
 
 __all__ = ["GraspGeometry", "internal_force_basis", "measured_wrenches", "stack_wrenches"]
@@ -42,14 +43,7 @@ def internal_force_basis(r: Matrix, kinds: Sequence[str], planar: bool, S_ref: M
     """
     kinds = tuple(kinds)
     if all(k == "weld" for k in kinds):
-        d_o = 3 if planar else 6
-        n = d_o * len(kinds)
-        S = np.zeros((n, n - d_o))
-        if len(kinds) > 1:
-            # [Q(r_2 - r_1) ... Q(r_v - r_1)] in one call (the offsets come from the model's kinematics)
-            np.negative(grasp_matrix_unchecked(r[1:] - r[0], kinds[1:]), out=S[:d_o])
-            S[d_o:].reshape(-1)[:: n - d_o + 1] = 1.0
-        return S
+        return _weld_basis(r)
     if planar and kinds == ("point", "point"):
         delta = r[1] - r[0]
         u = delta / float(np.linalg.norm(delta))
@@ -62,6 +56,40 @@ def internal_force_basis(r: Matrix, kinds: Sequence[str], planar: bool, S_ref: M
             "configuration; pass reference_q=)"
         )
     return np.asarray((np.eye(n) - Q.T @ np.linalg.solve(Q @ Q.T, Q)) @ S_ref, dtype=np.float64)
+
+
+@kernel
+def _weld_basis(r: Matrix) -> Matrix:
+    """:func:`internal_force_basis` for all-weld grasps, compiled (seed Part III eq 28).
+
+    ``S = [[-Q(r_2 - r_1) ... -Q(r_v - r_1)], [I, 0, ...], ..., [0, ..., I]]`` with ``Q(d)`` the
+    weld block of :func:`~formulations.grasp.grasp_matrix` at offset ``d``: spatial
+    ``[[I3, 0], [skew(d), I3]]``, planar ``[[1, 0, 0], [0, 1, 0], [-d_y, d_x, 1]]``.
+    """
+    v, dim = r.shape
+    d_o = 6 if dim == 3 else 3
+    n = d_o * v
+    S = np.zeros((n, n - d_o))
+    for k in range(1, v):
+        c = (k - 1) * d_o
+        for i in range(d_o):
+            S[i, c + i] = -1.0
+        dx = r[k, 0] - r[0, 0]
+        dy = r[k, 1] - r[0, 1]
+        if dim == 3:
+            dz = r[k, 2] - r[0, 2]
+            S[3, c + 1] = dz  # -skew(d)
+            S[3, c + 2] = -dy
+            S[4, c] = -dz
+            S[4, c + 2] = dx
+            S[5, c] = dy
+            S[5, c + 1] = -dx
+        else:
+            S[2, c] = dy
+            S[2, c + 1] = -dx
+    for i in range(n - d_o):
+        S[d_o + i, i] = 1.0
+    return S
 
 
 def _arm_order_blocks(assembly: Assembly) -> list[ConstraintBlock]:
@@ -164,10 +192,72 @@ def measured_wrenches(geometry: GraspGeometry, m: StepContext, who: str) -> Vect
     if m.internal_metric is None:
         return Fs
     to_qp = geometry.to_qp
-    Fq = Fs[to_qp]
+    out = np.empty_like(Fs)
+    if _resplit(Fs, to_qp, m.grasp_matrix, m.generalized_inverse(m.internal_metric), out):
+        return out
+    Fq = Fs[to_qp]  # Q Q^T not numerically positive definite: through the context's matrices
     F_o = m.grasp_matrix @ Fq  # Q^+ Q F + P_W F = F + (Q^+ - Q_W^+) Q F
     Fq += m.generalized_inverse(None) @ F_o
     Fq -= m.generalized_inverse(m.internal_metric) @ F_o
-    out = np.empty_like(Fs)
     out[to_qp] = Fq
     return out
+
+
+@kernel
+def _resplit(Fs: Vector, to_qp: NDArray[np.intp], Q: Matrix, QWp: Matrix, out: Vector) -> bool:
+    """``out[to_qp] = F + (Q^+ - Q_W^+) Q F`` with ``F = Fs[to_qp]``, i.e. ``Q^+ Q F + P_W F`` (compiled).
+
+    The re-split of :func:`measured_wrenches` (``docs/qp.md``, "Load sharing"; seed Part III
+    eq 28): ``Q^+ F_o = Q^T (Q Q^T)^-1 F_o`` (Moore-Penrose) through a Cholesky of the ``k x k``
+    ``Q Q^T``, never formed as a matrix; ``Q_W^+`` is the metric's (the context's).  Returns
+    False, ``out`` unwritten, when ``Q Q^T`` is not numerically positive definite.
+    """
+    k, n = Q.shape
+    F = np.empty(n)
+    for i in range(n):
+        F[i] = Fs[to_qp[i]]
+    F_o = np.zeros(k)
+    for i in range(k):
+        acc = 0.0
+        for j in range(n):
+            acc += Q[i, j] * F[j]
+        F_o[i] = acc
+    L = np.zeros((k, k))
+    for i in range(k):  # Q Q^T, lower triangle
+        for j in range(i + 1):
+            acc = 0.0
+            for m in range(n):
+                acc += Q[i, m] * Q[j, m]
+            L[i, j] = acc
+    for j in range(k):  # Cholesky Q Q^T = L L^T in place
+        d = L[j, j]
+        for m in range(j):
+            d -= L[j, m] * L[j, m]
+        if not d > 0.0:
+            return False
+        d = np.sqrt(d)
+        L[j, j] = d
+        for i in range(j + 1, k):
+            acc = L[i, j]
+            for m in range(j):
+                acc -= L[i, m] * L[j, m]
+            L[i, j] = acc / d
+    y = np.empty(k)
+    for i in range(k):  # L y = F_o, then L^T y = y
+        acc = F_o[i]
+        for m in range(i):
+            acc -= L[i, m] * y[m]
+        y[i] = acc / L[i, i]
+    for i in range(k - 1, -1, -1):
+        acc = y[i]
+        for m in range(i + 1, k):
+            acc -= L[m, i] * y[m]
+        y[i] = acc / L[i, i]
+    for i in range(n):
+        a = 0.0  # (Q^T y)_i = (Q^+ F_o)_i
+        b = 0.0  # (Q_W^+ F_o)_i
+        for j in range(k):
+            a += Q[j, i] * y[j]
+            b += QWp[i, j] * F_o[j]
+        out[to_qp[i]] = (F[i] + a) - b
+    return True
