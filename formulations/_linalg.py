@@ -1,25 +1,97 @@
-"""Small dense solves on the per-step path, through LAPACK directly (numpy's wrappers cost more than the work)."""
+"""Small dense solves on the per-step path, compiled (numpy's and scipy's wrappers cost more than the work)."""
 
 from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg.lapack import dposv
+
+from formulations.jit import kernel
 
 Array = NDArray[np.float64]
 
-__all__ = ["spd_solve"]
+__all__ = ["cho_substitute", "cholesky", "spd_solve"]
 
 
 def spd_solve(A: Array, B: Array) -> Array:
-    """``A^-1 B`` for a symmetric positive definite ``A`` (Cholesky, LAPACK ``dposv``).
+    """``A^-1 B`` for a symmetric positive definite ``A`` (Cholesky ``A = L L^T`` of its upper triangle).
 
-    Falls back to :func:`numpy.linalg.solve` (an LU) when ``A`` is not numerically positive
-    definite, which raises ``LinAlgError`` for a singular ``A``.
+    ``B`` is a vector or a matrix.  Falls back to :func:`numpy.linalg.solve` (an LU) when ``A``
+    is not numerically positive definite, which raises ``LinAlgError`` for a singular ``A``.
     """
     if A.shape[0] == 0:  # nothing to solve for (e.g. no internal forces with one grasp)
         return np.zeros(B.shape)
-    _, x, info = dposv(A, B)
-    if info != 0:
+    x, ok = _solve_vector(A, B) if B.ndim == 1 else _solve_matrix(A, B)
+    if not ok:
         return np.asarray(np.linalg.solve(A, B), dtype=float)
-    return np.asarray(x)
+    return x
+
+
+@kernel
+def cholesky(A: Array) -> tuple[Array, bool]:
+    """``(L, ok)``: ``L L^T = A`` from ``A``'s upper triangle (as LAPACK ``dpotrf`` with ``uplo="U"``).
+
+    ``ok`` is False when a pivot is not positive (``A`` not numerically positive definite).
+    """
+    n = A.shape[0]
+    L = np.zeros((n, n))
+    for i in range(n):
+        for j in range(i, n):
+            L[j, i] = A[i, j]
+    for j in range(n):
+        d = L[j, j]
+        for m in range(j):
+            d -= L[j, m] * L[j, m]
+        if not d > 0.0:
+            return L, False
+        d = np.sqrt(d)
+        L[j, j] = d
+        for i in range(j + 1, n):
+            acc = L[i, j]
+            for m in range(j):
+                acc -= L[i, m] * L[j, m]
+            L[i, j] = acc / d
+    return L, True
+
+
+@kernel
+def cho_substitute(L: Array, x: Array) -> None:
+    """``x <- (L L^T)^-1 x`` in place: ``L y = x``, then ``L^T x = y``."""
+    n = L.shape[0]
+    for i in range(n):
+        acc = x[i]
+        for m in range(i):
+            acc -= L[i, m] * x[m]
+        x[i] = acc / L[i, i]
+    for i in range(n - 1, -1, -1):
+        acc = x[i]
+        for m in range(i + 1, n):
+            acc -= L[m, i] * x[m]
+        x[i] = acc / L[i, i]
+
+
+@kernel
+def _solve_vector(A: Array, b: Array) -> tuple[Array, bool]:
+    """``(A^-1 b, ok)`` for a vector ``b`` (:func:`spd_solve`)."""
+    L, ok = cholesky(A)
+    x = b.copy()
+    if ok:
+        cho_substitute(L, x)
+    return x, ok
+
+
+@kernel
+def _solve_matrix(A: Array, B: Array) -> tuple[Array, bool]:
+    """``(A^-1 B, ok)`` for a matrix ``B``, column by column (:func:`spd_solve`)."""
+    L, ok = cholesky(A)
+    n, p = B.shape
+    X = np.empty((n, p))
+    if not ok:
+        return X, False
+    col = np.empty(n)
+    for c in range(p):
+        for i in range(n):
+            col[i] = B[i, c]
+        cho_substitute(L, col)
+        for i in range(n):
+            X[i, c] = col[i]
+    return X, True

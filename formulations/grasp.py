@@ -36,6 +36,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import LinAlgError, cho_factor, cho_solve
 
 from formulations._checks import as_matrix, as_spd, as_vector, finite, positive, real_array
+from formulations._linalg import cho_substitute, cholesky
 from formulations.errors import NonFiniteError, ParameterError, ShapeError, SingularGraspError, UnknownNameError
 from formulations.jit import kernel
 
@@ -203,8 +204,8 @@ def _generalized_inverse_kernel(Q: Array, W_inv: Array) -> tuple[Array, bool]:
     """``(Q_W^+, ok)``: ``Q_W^+ = W^-1 Q^T (Q W^-1 Q^T)^-1`` (seed Part III eq 28), compiled.
 
     ``W_inv`` of shape ``(0, 0)`` stands for the identity (Moore-Penrose, ``Q^T (Q Q^T)^-1``).
-    ``X = W^-1 Q^T``, then ``A = Q X`` (``k x k``, its upper triangle mirrored) is factored
-    ``A = L L^T`` and ``Q_W^+ = X A^-1`` solved row by row.  ``ok`` is False when a pivot of the
+    ``X = W^-1 Q^T``, then ``A = Q X`` (``k x k``) is factored ``A = L L^T`` and
+    ``Q_W^+ = X A^-1`` solved row by row.  ``ok`` is False when a pivot of the
     Cholesky is not positive (``A`` not numerically positive definite; ``Q_W^+`` is then
     garbage and the caller takes another way).
     """
@@ -221,42 +222,19 @@ def _generalized_inverse_kernel(Q: Array, W_inv: Array) -> tuple[Array, bool]:
                 for m in range(n):
                     acc += W_inv[i, m] * Q[j, m]
                 X[i, j] = acc
-    L = np.zeros((k, k))
-    for i in range(k):  # A = Q X, symmetric: the upper triangle, read as the lower one of L's input
+    A = np.empty((k, k))
+    for i in range(k):  # A = Q X, symmetric: its upper triangle (all cholesky reads)
         for j in range(i, k):
             acc = 0.0
             for m in range(n):
                 acc += Q[i, m] * X[m, j]
-            L[j, i] = acc
-    ok = True
-    for j in range(k):  # Cholesky A = L L^T in place (lower triangle)
-        d = L[j, j]
-        for m in range(j):
-            d -= L[j, m] * L[j, m]
-        if not d > 0.0:
-            ok = False
-            break
-        d = np.sqrt(d)
-        L[j, j] = d
-        for i in range(j + 1, k):
-            acc = L[i, j]
-            for m in range(j):
-                acc -= L[i, m] * L[j, m]
-            L[i, j] = acc / d
-    out = np.empty((n, k))
+            A[i, j] = acc
+    L, ok = cholesky(A)
+    out = X.copy()
     if not ok:
         return out, False
-    for row in range(n):  # out[row] = A^-1 X[row] (A symmetric): L y = x, then L^T z = y
-        for i in range(k):
-            acc = X[row, i]
-            for m in range(i):
-                acc -= L[i, m] * out[row, m]
-            out[row, i] = acc / L[i, i]
-        for i in range(k - 1, -1, -1):
-            acc = out[row, i]
-            for m in range(i + 1, k):
-                acc -= L[m, i] * out[row, m]
-            out[row, i] = acc / L[i, i]
+    for row in range(n):  # out[row] = A^-1 X[row] (A symmetric)
+        cho_substitute(L, out[row])
     return out, True
 
 

@@ -16,6 +16,7 @@ import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from formulations._checks import as_vector
+from formulations._linalg import cho_substitute, cholesky
 from formulations.assembly import Assembly, ConstraintBlock
 from formulations.errors import ParameterError, ShapeError, UnknownNameError
 from formulations.grasp import grasp_matrix, null_space
@@ -222,37 +223,18 @@ def _resplit(Fs: Vector, to_qp: NDArray[np.intp], Q: Matrix, QWp: Matrix, out: V
         for j in range(n):
             acc += Q[i, j] * F[j]
         F_o[i] = acc
-    L = np.zeros((k, k))
-    for i in range(k):  # Q Q^T, lower triangle
-        for j in range(i + 1):
+    A = np.empty((k, k))
+    for i in range(k):  # Q Q^T, upper triangle
+        for j in range(i, k):
             acc = 0.0
             for m in range(n):
                 acc += Q[i, m] * Q[j, m]
-            L[i, j] = acc
-    for j in range(k):  # Cholesky Q Q^T = L L^T in place
-        d = L[j, j]
-        for m in range(j):
-            d -= L[j, m] * L[j, m]
-        if not d > 0.0:
-            return False
-        d = np.sqrt(d)
-        L[j, j] = d
-        for i in range(j + 1, k):
-            acc = L[i, j]
-            for m in range(j):
-                acc -= L[i, m] * L[j, m]
-            L[i, j] = acc / d
-    y = np.empty(k)
-    for i in range(k):  # L y = F_o, then L^T y = y
-        acc = F_o[i]
-        for m in range(i):
-            acc -= L[i, m] * y[m]
-        y[i] = acc / L[i, i]
-    for i in range(k - 1, -1, -1):
-        acc = y[i]
-        for m in range(i + 1, k):
-            acc -= L[m, i] * y[m]
-        y[i] = acc / L[i, i]
+            A[i, j] = acc
+    L, ok = cholesky(A)
+    if not ok:
+        return False
+    y = F_o.copy()
+    cho_substitute(L, y)  # (Q Q^T)^-1 F_o
     for i in range(n):
         a = 0.0  # (Q^T y)_i = (Q^+ F_o)_i
         b = 0.0  # (Q_W^+ F_o)_i
