@@ -20,8 +20,8 @@ def spd_solve(A: Array, B: Array) -> Array:
     """
     if A.shape[0] == 0:  # nothing to solve for (e.g. no internal forces with one grasp)
         return np.zeros(B.shape)
-    x, ok = _solve_vector(A, B) if B.ndim == 1 else _solve_matrix(A, B)
-    if not ok:
+    x = np.array(B, dtype=np.float64)  # solved in place
+    if not (_solve_vector(A, x) if x.ndim == 1 else _solve_matrix(A, x)):
         return np.asarray(np.linalg.solve(A, B), dtype=float)
     return x
 
@@ -70,28 +70,26 @@ def cho_substitute(L: Array, x: Array) -> None:
 
 
 @kernel
-def _solve_vector(A: Array, b: Array) -> tuple[Array, bool]:
-    """``(A^-1 b, ok)`` for a vector ``b`` (:func:`spd_solve`)."""
+def _solve_vector(A: Array, x: Array) -> bool:
+    """``x <- A^-1 x`` for a vector ``x`` (:func:`spd_solve`); False if ``A`` is not positive definite."""
     L, ok = cholesky(A)
-    x = b.copy()
     if ok:
         cho_substitute(L, x)
-    return x, ok
+    return ok
 
 
 @kernel
-def _solve_matrix(A: Array, B: Array) -> tuple[Array, bool]:
-    """``(A^-1 B, ok)`` for a matrix ``B``, column by column (:func:`spd_solve`)."""
+def _solve_matrix(A: Array, X: Array) -> bool:
+    """``X <- A^-1 X`` for a matrix ``X``, column by column (:func:`spd_solve`); False as :func:`_solve_vector`."""
     L, ok = cholesky(A)
-    n, p = B.shape
-    X = np.empty((n, p))
     if not ok:
-        return X, False
+        return False
+    n, p = X.shape
     col = np.empty(n)
     for c in range(p):
         for i in range(n):
-            col[i] = B[i, c]
+            col[i] = X[i, c]
         cho_substitute(L, col)
         for i in range(n):
             X[i, c] = col[i]
-    return X, True
+    return True

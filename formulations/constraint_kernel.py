@@ -29,6 +29,7 @@ import pinocchio as pin
 from numpy.typing import NDArray
 
 from formulations.assembly import Assembly
+from formulations.jit import kernel
 from formulations.surfaces import Plane, Surface
 
 FloatArray = NDArray[np.float64]
@@ -129,9 +130,12 @@ class ConstraintKernel:
             Jb = pin.getFrameJacobian(model, data, g.frame_b, LWA)
             J[g.rows] = (Ja - Jb)[g.selection]
         for s in self.rigid:
+            if s.plane is not None:  # a constant normal: no placement needed
+                _normal_row(s.plane[0], pin.getFrameJacobian(model, data, s.frame, LWA), J[s.row])
+                continue
             p = pin.updateFramePlacement(model, data, s.frame).translation
-            n = s.plane[0] if s.plane is not None else s.surface.normal(p)
-            J[s.row] = n @ pin.getFrameJacobian(model, data, s.frame, LWA)[:3]
+            n = s.surface.normal(p)
+            _normal_row(n, pin.getFrameJacobian(model, data, s.frame, LWA), J[s.row])
 
     def bind(self, J: FloatArray, drift: FloatArray) -> BoundRows:
         """:meth:`rows` and :meth:`drift` into the fixed buffers ``J`` and ``drift``, views prebound."""
@@ -207,11 +211,12 @@ class ConstraintKernel:
             aa = pin.getFrameClassicalAcceleration(model, data, g.frame_a, LWA).vector
             ab = pin.getFrameClassicalAcceleration(model, data, g.frame_b, LWA).vector
             drift[g.rows] = (aa - ab)[g.selection]
+        acc_of = pin.getFrameClassicalAcceleration
         for s in self.rigid:
-            acc = pin.getFrameClassicalAcceleration(model, data, s.frame, LWA).linear
             if s.plane is not None:
-                drift[s.row] = s.plane[0] @ acc
+                drift[s.row] = _linear_dot(s.plane[0], acc_of(model, data, s.frame, LWA).vector)
                 continue
+            acc = acc_of(model, data, s.frame, LWA).linear
             p = pin.updateFramePlacement(model, data, s.frame).translation
             pdot = pin.getFrameVelocity(model, data, s.frame, LWA).linear
             sp = s.surface.evaluate(p, pdot, tangent=False)
@@ -247,6 +252,20 @@ class ConstraintKernel:
         if with_drift:
             self.drift(drift)
         return ConstraintRows(J, drift, phi)
+
+
+@kernel
+def _normal_row(n: FloatArray, J_frame: FloatArray, out: FloatArray) -> None:
+    """``out = n^T J_p``: a rigid surface's constraint row, ``J_p`` the linear rows of ``J_frame`` (seed Part II
+    eq 16), compiled."""
+    for j in range(out.shape[0]):
+        out[j] = n[0] * J_frame[0, j] + n[1] * J_frame[1, j] + n[2] * J_frame[2, j]
+
+
+@kernel
+def _linear_dot(n: FloatArray, a: FloatArray) -> float:
+    """``n^T a[:3]``: a plane's normal drift from the classical acceleration ``[a; alpha]`` (seed Part II eq 16)."""
+    return n[0] * a[0] + n[1] * a[1] + n[2] * a[2]
 
 
 class BoundRows:

@@ -135,40 +135,35 @@ def grasp_matrix_unchecked(r: Array, kinds: tuple[str, ...]) -> Array:
     """:func:`grasp_matrix` without its checks: ``r`` a finite float ``(v, 3)``/``(v, 2)`` array, ``kinds`` a tuple.
 
     For the per-step path, where the offsets come from the model's own kinematics (one compiled
-    call, :func:`_grasp_matrix_kernel`).
+    call, :func:`_fill_grasp_matrix`).
     """
-    return _grasp_matrix_kernel(r, _weld_mask(kinds))
+    shape, weld = _grasp_layout(kinds, r.shape[1])
+    Q = np.zeros(shape)
+    _fill_grasp_matrix(r, weld, Q)
+    return Q
 
 
 @functools.lru_cache(maxsize=64)
-def _weld_mask(kinds: tuple[str, ...]) -> NDArray[np.bool_]:
-    """``kinds[i] == "weld"`` per grasp, as the array :func:`_grasp_matrix_kernel` reads (read-only)."""
-    mask = np.array([k == "weld" for k in kinds], dtype=np.bool_)
-    mask.flags.writeable = False
-    return mask
+def _grasp_layout(kinds: tuple[str, ...], dim: int) -> tuple[tuple[int, int], NDArray[np.bool_]]:
+    """The shape of ``Q_s`` for these grasps and ``kinds[i] == "weld"`` per grasp (read-only)."""
+    weld = np.array([k == "weld" for k in kinds], dtype=np.bool_)
+    weld.flags.writeable = False
+    return (6 if dim == 3 else 3, sum(_block_sizes(kinds, dim))), weld
 
 
 @kernel
-def _grasp_matrix_kernel(r: Array, weld: NDArray[np.bool_]) -> Array:
-    """``Q_s = [Q_1 ... Q_v]`` of :func:`grasp_matrix` (seed Part III eqs 8, 9, 15, sign corrected), compiled.
+def _fill_grasp_matrix(r: Array, weld: NDArray[np.bool_], Q: Array) -> None:
+    """The entries of ``Q_s = [Q_1 ... Q_v]`` (:func:`grasp_matrix`; seed Part III eqs 8, 9, 15, sign corrected).
 
-    Spatial block at column ``c``: ``Q[0:3, c:c+3] = I3`` and ``Q[3:6, c:c+3] = skew(r_i)``
-    (``-z, y`` in row 3, ``z, -x`` in row 4, ``-y, x`` in row 5), plus ``Q[3:6, c+3:c+6] = I3``
-    for a weld; planar: ``Q[0:2, c:c+2] = I2``, ``-r_y, r_x`` in row 2, plus ``Q[2, c+2] = 1``
-    for a weld.
+    ``Q`` comes zeroed, of the shape of :func:`_grasp_layout`.  Spatial block at column ``c``:
+    ``Q[0:3, c:c+3] = I3`` and ``Q[3:6, c:c+3] = skew(r_i)`` (``-z, y`` in row 3, ``z, -x`` in
+    row 4, ``-y, x`` in row 5), plus ``Q[3:6, c+3:c+6] = I3`` for a weld; planar:
+    ``Q[0:2, c:c+2] = I2``, ``-r_y, r_x`` in row 2, plus ``Q[2, c+2] = 1`` for a weld.
     """
     v, dim = r.shape
-    spatial = dim == 3
-    ncol = 0
-    for i in range(v):
-        if spatial:
-            ncol += 6 if weld[i] else 3
-        else:
-            ncol += 3 if weld[i] else 2
-    Q = np.zeros((6 if spatial else 3, ncol))
     c = 0
     for i in range(v):
-        if spatial:
+        if dim == 3:
             x, y, z = r[i, 0], r[i, 1], r[i, 2]
             Q[0, c] = 1.0
             Q[1, c + 1] = 1.0
@@ -196,21 +191,20 @@ def _grasp_matrix_kernel(r: Array, weld: NDArray[np.bool_]) -> Array:
                 c += 3
             else:
                 c += 2
-    return Q
 
 
 @kernel
-def _generalized_inverse_kernel(Q: Array, W_inv: Array) -> tuple[Array, bool]:
-    """``(Q_W^+, ok)``: ``Q_W^+ = W^-1 Q^T (Q W^-1 Q^T)^-1`` (seed Part III eq 28), compiled.
+def _generalized_inverse_kernel(Q: Array, W_inv: Array, out: Array) -> bool:
+    """``out = Q_W^+ = W^-1 Q^T (Q W^-1 Q^T)^-1`` (seed Part III eq 28), compiled.
 
     ``W_inv`` of shape ``(0, 0)`` stands for the identity (Moore-Penrose, ``Q^T (Q Q^T)^-1``).
     ``X = W^-1 Q^T``, then ``A = Q X`` (``k x k``) is factored ``A = L L^T`` and
-    ``Q_W^+ = X A^-1`` solved row by row.  ``ok`` is False when a pivot of the
-    Cholesky is not positive (``A`` not numerically positive definite; ``Q_W^+`` is then
-    garbage and the caller takes another way).
+    ``Q_W^+ = X A^-1`` solved row by row.  Returns False when a pivot of the Cholesky is not
+    positive (``A`` not numerically positive definite; ``out`` is then garbage and the caller
+    takes another way).
     """
     k, n = Q.shape
-    X = np.empty((n, k))
+    X = out  # W^-1 Q^T, solved in place
     if W_inv.shape[0] == 0:
         for i in range(n):
             for j in range(k):
@@ -230,12 +224,11 @@ def _generalized_inverse_kernel(Q: Array, W_inv: Array) -> tuple[Array, bool]:
                 acc += Q[i, m] * X[m, j]
             A[i, j] = acc
     L, ok = cholesky(A)
-    out = X.copy()
     if not ok:
-        return out, False
+        return False
     for row in range(n):  # out[row] = A^-1 X[row] (A symmetric)
         cho_substitute(L, out[row])
-    return out, True
+    return True
 
 
 def generalized_inverse_unchecked(Q: Array, W_inv: Array | None = None) -> Array:
@@ -246,8 +239,8 @@ def generalized_inverse_unchecked(Q: Array, W_inv: Array | None = None) -> Array
     is not numerically positive definite, a dense solve (:func:`numpy.linalg.solve`, which
     raises ``LinAlgError`` for a singular one).
     """
-    Qp, ok = _generalized_inverse_kernel(Q, _IDENTITY if W_inv is None else W_inv)
-    if ok:
+    Qp = np.empty((Q.shape[1], Q.shape[0]))
+    if _generalized_inverse_kernel(Q, _IDENTITY if W_inv is None else W_inv, Qp):
         return Qp
     X = Q.T if W_inv is None else W_inv @ Q.T
     return np.asarray(np.linalg.solve(Q @ X, X.T).T, dtype=float)

@@ -44,7 +44,11 @@ def internal_force_basis(r: Matrix, kinds: Sequence[str], planar: bool, S_ref: M
     """
     kinds = tuple(kinds)
     if all(k == "weld" for k in kinds):
-        return _weld_basis(r)
+        d_o = 3 if planar else 6
+        n = d_o * len(kinds)
+        S = np.zeros((n, n - d_o))
+        _fill_weld_basis(r, S)
+        return S
     if planar and kinds == ("point", "point"):
         delta = r[1] - r[0]
         u = delta / float(np.linalg.norm(delta))
@@ -60,8 +64,8 @@ def internal_force_basis(r: Matrix, kinds: Sequence[str], planar: bool, S_ref: M
 
 
 @kernel
-def _weld_basis(r: Matrix) -> Matrix:
-    """:func:`internal_force_basis` for all-weld grasps, compiled (seed Part III eq 28).
+def _fill_weld_basis(r: Matrix, S: Matrix) -> None:
+    """:func:`internal_force_basis` for all-weld grasps into the zeroed ``S`` (seed Part III eq 28), compiled.
 
     ``S = [[-Q(r_2 - r_1) ... -Q(r_v - r_1)], [I, 0, ...], ..., [0, ..., I]]`` with ``Q(d)`` the
     weld block of :func:`~formulations.grasp.grasp_matrix` at offset ``d``: spatial
@@ -70,7 +74,6 @@ def _weld_basis(r: Matrix) -> Matrix:
     v, dim = r.shape
     d_o = 6 if dim == 3 else 3
     n = d_o * v
-    S = np.zeros((n, n - d_o))
     for k in range(1, v):
         c = (k - 1) * d_o
         for i in range(d_o):
@@ -90,7 +93,6 @@ def _weld_basis(r: Matrix) -> Matrix:
             S[2, c + 1] = -dx
     for i in range(n - d_o):
         S[d_o + i, i] = 1.0
-    return S
 
 
 def _arm_order_blocks(assembly: Assembly) -> list[ConstraintBlock]:
