@@ -1,15 +1,22 @@
-"""Small dense solves on the per-step path, compiled (numpy's and scipy's wrappers cost more than the work)."""
+"""Small dense solves on the per-step path, compiled (numpy's and scipy's wrappers cost more than the work).
+
+Above :data:`COMPILED_UP_TO` unknowns LAPACK's ``dposv`` (through scipy) is as fast or faster.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.linalg.lapack import dposv
 
 from formulations.jit import kernel
 
 Array = NDArray[np.float64]
 
-__all__ = ["cho_substitute", "cholesky", "spd_solve"]
+__all__ = ["COMPILED_UP_TO", "cho_substitute", "cholesky", "spd_solve"]
+
+#: The largest ``A`` :func:`spd_solve` factors in its compiled loops (measured crossover with ``dposv``).
+COMPILED_UP_TO = 12
 
 
 def spd_solve(A: Array, B: Array) -> Array:
@@ -18,8 +25,12 @@ def spd_solve(A: Array, B: Array) -> Array:
     ``B`` is a vector or a matrix.  Falls back to :func:`numpy.linalg.solve` (an LU) when ``A``
     is not numerically positive definite, which raises ``LinAlgError`` for a singular ``A``.
     """
-    if A.shape[0] == 0:  # nothing to solve for (e.g. no internal forces with one grasp)
+    n = A.shape[0]
+    if n == 0:  # nothing to solve for (e.g. no internal forces with one grasp)
         return np.zeros(B.shape)
+    if n > COMPILED_UP_TO:
+        _, y, info = dposv(A, B)
+        return np.asarray(y) if info == 0 else np.asarray(np.linalg.solve(A, B), dtype=float)
     x = np.array(B, dtype=np.float64)  # solved in place
     if not (_solve_vector(A, x) if x.ndim == 1 else _solve_matrix(A, x)):
         return np.asarray(np.linalg.solve(A, B), dtype=float)

@@ -55,6 +55,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from formulations._checks import as_matrix, as_vector, positive
 from formulations.errors import NonFiniteError, ParameterError, ShapeError, SurfaceNormalError
+from formulations.jit import kernel
 
 #: |grad phi| below this has no defined normal (raises SurfaceNormalError).
 GRADIENT_TOL = 1e-12
@@ -114,6 +115,36 @@ def _clean3(x: object) -> NDArray[np.float64] | None:
     if type(x) is np.ndarray and x.shape == (3,) and x.dtype == np.float64 and math.isfinite(x @ x):
         return x
     return None
+
+
+def _is3(x: object) -> bool:
+    """``x`` is a float64 array of shape (3,) (finiteness not checked)."""
+    return type(x) is np.ndarray and x.shape == (3,) and x.dtype == np.float64
+
+
+_NO_TANGENT = np.empty(0)  # the tangent output of _plane_point when none is asked for
+
+
+@kernel
+def _plane_point(
+    n: NDArray[np.float64],
+    Tt: NDArray[np.float64],
+    p: NDArray[np.float64],
+    pdot: NDArray[np.float64],
+    t: NDArray[np.float64],
+) -> tuple[float, float]:
+    """``(n^T p, p^T p + p'^T p')`` and, if ``t`` has 2 entries, ``t = T^T p`` (compiled).
+
+    A plane's value ``phi(p) = n^T p - offset`` and tangent coordinates ``phi_t(p) = T^T p`` (seed
+    Part II eqs 12a, 8); the second number is finite iff ``p`` and ``p'`` are (barring overflow),
+    as :func:`_clean3` checks.
+    """
+    value = n[0] * p[0] + n[1] * p[1] + n[2] * p[2]
+    check = p[0] * p[0] + p[1] * p[1] + p[2] * p[2] + pdot[0] * pdot[0] + pdot[1] * pdot[1] + pdot[2] * pdot[2]
+    if t.shape[0] == 2:
+        for i in range(2):
+            t[i] = Tt[i, 0] * p[0] + Tt[i, 1] * p[1] + Tt[i, 2] * p[2]
+    return value, check
 
 
 def _point(p: ArrayLike) -> NDArray[np.float64]:
@@ -634,10 +665,24 @@ class Plane(Surface):
 
     def evaluate(self, p: ArrayLike, pdot: ArrayLike | None = None, *, tangent: bool = True) -> SurfacePoint:
         """As :meth:`Surface.evaluate`; the constant arrays (normal, Hessian, ``J_t``) are shared and read-only."""
+        n, H, Tt, zero2 = self._point_consts
+        if _is3(p) and (pdot is None or _is3(pdot)):  # the common case: one compiled call
+            t = np.empty(2) if tangent else _NO_TANGENT
+            value, check = _plane_point(n, Tt, p, p if pdot is None else pdot, t)
+            if math.isfinite(check):  # else NaN or inf somewhere (or an overflow): the checks below say
+                return SurfacePoint(
+                    value=value - self._offset,
+                    gradient=n,
+                    normal=n,
+                    hessian=H,
+                    normal_drift=0.0,
+                    tangent=t if tangent else None,
+                    tangent_jacobian=Tt if tangent else None,
+                    tangent_drift=zero2 if tangent else None,
+                )
         p = _point(p)
         if pdot is not None:
             _velocity(pdot)
-        n, H, Tt, zero2 = self._point_consts
         return SurfacePoint(
             value=float(n @ p) - self._offset,
             gradient=n,

@@ -18,6 +18,7 @@ from formulations._linalg import cho_substitute, cholesky, spd_solve
 from formulations.arms import neutral_configuration, spatial_arm
 from formulations.assembly import Arm, Assembly, Contact
 from formulations.constraint_kernel import LWA, ConstraintKernel, _linear_dot, _normal_row
+from formulations.errors import NonFiniteError
 from formulations.grasp import _fill_grasp_matrix, _grasp_layout, generalized_inverse_unchecked, grasp_matrix
 from formulations.surfaces import Plane, Sphere
 from qphybrid.laws.grasp_geometry import _fill_weld_basis, _resplit, internal_force_basis, measured_wrenches
@@ -351,3 +352,53 @@ def test_surface_rows_match_seed_part_ii_eq_16(surface):
     terms = kernel.at(q, v)
     np.testing.assert_allclose(terms.J, J, rtol=1e-12, atol=1e-13)
     np.testing.assert_allclose(terms.drift, drift, rtol=1e-10, atol=1e-12)
+
+
+def test_spd_solve_above_the_compiled_size_falls_back_as_below():
+    n = 14
+    A = _spd(n)
+    b = RNG.normal(size=n)
+    np.testing.assert_allclose(spd_solve(A, b), np.linalg.solve(A, b), rtol=1e-10)
+    indefinite = A - 2.0 * np.abs(np.linalg.eigvalsh(A)).max() * np.outer(np.eye(n)[0], np.eye(n)[0])
+    np.testing.assert_allclose(spd_solve(indefinite, b), np.linalg.solve(indefinite, b), rtol=1e-9)
+
+
+# ----------------------------------------------------------------------------------------- Plane.evaluate
+@pytest.mark.parametrize("tangent", [True, False])
+@pytest.mark.parametrize("with_velocity", [True, False])
+def test_plane_evaluate_matches_eqs_8_and_12a(tangent, with_velocity):
+    normal = np.array([0.2, -0.1, 1.0])
+    plane = Plane(normal, 0.3)
+    n = normal / np.linalg.norm(normal)
+    T = plane.tangent_jacobian(np.zeros(3))  # J_t = T^T, rows orthonormal and orthogonal to n
+    np.testing.assert_allclose(T @ T.T, np.eye(2), atol=1e-12)
+    np.testing.assert_allclose(T @ n, 0.0, atol=1e-12)
+    p = RNG.normal(size=3)
+    pdot = RNG.normal(size=3) if with_velocity else None
+    sp = plane.evaluate(p, pdot, tangent=tangent)
+    assert sp.value == pytest.approx(n @ p - 0.3, rel=1e-14, abs=1e-15)
+    np.testing.assert_allclose(sp.normal, n, rtol=1e-15)
+    np.testing.assert_array_equal(sp.hessian, 0.0)
+    assert sp.normal_drift == 0.0
+    if tangent:
+        np.testing.assert_allclose(sp.tangent, T @ p, rtol=1e-14, atol=1e-15)
+        np.testing.assert_array_equal(sp.tangent_drift, 0.0)
+    else:
+        assert sp.tangent is None and sp.tangent_jacobian is None and sp.tangent_drift is None
+    # the checked path (a list, an int array) gives the same numbers
+    slow = plane.evaluate(list(p), None if pdot is None else list(pdot), tangent=tangent)
+    assert slow.value == pytest.approx(sp.value, rel=1e-14, abs=1e-15)
+    if tangent:
+        np.testing.assert_allclose(slow.tangent, sp.tangent, rtol=1e-14, atol=1e-15)
+
+
+def test_plane_evaluate_still_rejects_non_finite_points_and_velocities():
+    plane = Plane([0.0, 0.0, 1.0], 0.0)
+    with pytest.raises(NonFiniteError):
+        plane.evaluate(np.array([0.0, np.nan, 1.0]))
+    with pytest.raises(NonFiniteError):
+        plane.evaluate(np.zeros(3), np.array([np.inf, 0.0, 0.0]))
+    big = np.array([1e200, 0.0, 0.0])  # p^T p overflows: the exact check passes it
+    with np.errstate(over="ignore"):
+        assert plane.evaluate(big, np.zeros(3)).value == pytest.approx(0.0)
+        assert plane.evaluate(np.array([0.0, 0.0, 1e200])).value == pytest.approx(1e200)
