@@ -47,7 +47,7 @@ from __future__ import annotations
 
 import math
 import re
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, TypeGuard
 
 import casadi
 import numpy as np
@@ -117,7 +117,7 @@ def _clean3(x: object) -> NDArray[np.float64] | None:
     return None
 
 
-def _is3(x: object) -> bool:
+def _is3(x: object) -> TypeGuard[NDArray[np.float64]]:
     """``x`` is a float64 array of shape (3,) (finiteness not checked)."""
     return type(x) is np.ndarray and x.shape == (3,) and x.dtype == np.float64
 
