@@ -246,6 +246,28 @@ def generalized_inverse_unchecked(Q: Array, W_inv: Array | None = None) -> Array
     return np.asarray(np.linalg.solve(Q @ X, X.T).T, dtype=float)
 
 
+@kernel
+def _fill_internal_projector(Qp: Array, Q: Array, P: Array) -> None:
+    """``P = I - Q^+ Q_s``, the internal part of stacked wrenches for the generalized inverse ``Q^+`` (eq 28)."""
+    n, k = Qp.shape
+    for i in range(n):
+        for j in range(n):
+            acc = 0.0
+            for m in range(k):
+                acc += Qp[i, m] * Q[m, j]
+            P[i, j] = (1.0 if i == j else 0.0) - acc
+
+
+def internal_projector_unchecked(Qp: Array, Q: Array) -> Array:
+    """``P = I - Q^+ Q_s`` from ``Q^+`` (``n x k``) and ``Q_s`` (``k x n``), without checks (seed Part III eq 28).
+
+    ``Q P = 0`` and ``P f = f`` for an internal ``f``; one compiled call.
+    """
+    P = np.empty((Qp.shape[0], Qp.shape[0]))
+    _fill_internal_projector(Qp, Q, P)
+    return P
+
+
 _IDENTITY = np.zeros((0, 0))  # W_inv of _generalized_inverse_kernel: the identity
 
 

@@ -30,7 +30,7 @@ from formulations._checks import as_vector
 from formulations.assembly import Assembly
 from formulations.constraint_kernel import LWA, ConstraintKernel
 from formulations.errors import ParameterError, ShapeError, UnknownNameError
-from formulations.grasp import generalized_inverse_unchecked, grasp_matrix_unchecked
+from formulations.grasp import generalized_inverse_unchecked, grasp_matrix_unchecked, internal_projector_unchecked
 from formulations.surfaces import Surface, SurfacePoint
 
 Array = NDArray[np.float64]
@@ -166,10 +166,7 @@ class StepContext:
         key = ("P", id(W))
         P = self._cache.get(key)
         if P is None:
-            P = self.generalized_inverse(W) @ self.grasp_matrix
-            np.negative(P, out=P)
-            P.reshape(-1)[:: P.shape[0] + 1] += 1.0
-            self._cache[key] = P
+            P = self._cache[key] = internal_projector_unchecked(self.generalized_inverse(W), self.grasp_matrix)
         return P
 
     def cached(self, key: Any, make: Any) -> Any:

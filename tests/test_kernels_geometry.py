@@ -19,9 +19,17 @@ from formulations.arms import neutral_configuration, spatial_arm
 from formulations.assembly import Arm, Assembly, Contact
 from formulations.constraint_kernel import LWA, ConstraintKernel, _linear_dot, _normal_row
 from formulations.errors import NonFiniteError
-from formulations.grasp import _fill_grasp_matrix, _grasp_layout, generalized_inverse_unchecked, grasp_matrix
+from formulations.grasp import (
+    _fill_grasp_matrix,
+    _grasp_layout,
+    generalized_inverse_unchecked,
+    grasp_matrix,
+    internal_projector_unchecked,
+)
 from formulations.surfaces import Plane, Sphere
+from qphybrid import HybridQP
 from qphybrid.laws.grasp_geometry import _fill_weld_basis, _resplit, internal_force_basis, measured_wrenches
+from sim.scenes import two_arms_box_on_table, two_arms_box_q
 
 RNG = np.random.default_rng(10)
 
@@ -178,6 +186,41 @@ def test_generalized_inverse_falls_back_to_lu_for_an_indefinite_gram_matrix():
     W_inv = np.diag([1.0, -2.0])
     expected = W_inv @ Q.T @ np.linalg.inv(Q @ W_inv @ Q.T)
     np.testing.assert_allclose(generalized_inverse_unchecked(Q, W_inv), expected, atol=1e-12)
+
+
+@pytest.mark.parametrize(("kinds", "dim"), FULL_RANK)
+def test_internal_projector_is_i_minus_q_plus_q(kinds, dim):
+    r = RNG.normal(size=(len(kinds), dim))
+    Q = _Q(r, kinds)
+    n = Q.shape[1]
+    W_inv = np.linalg.inv(_spd(n))
+    Qp = W_inv @ Q.T @ np.linalg.inv(Q @ W_inv @ Q.T)
+    P = internal_projector_unchecked(Qp, Q)
+    np.testing.assert_allclose(P, np.eye(n) - Qp @ Q, rtol=1e-12, atol=1e-13)
+    np.testing.assert_allclose(Q @ P, 0.0, atol=1e-12)
+    np.testing.assert_allclose(P @ P, P, atol=1e-11)  # a projector
+
+
+def test_the_step_context_hands_out_fresh_matrices_each_step():
+    asm = two_arms_box_on_table(7)
+    q = two_arms_box_q(asm)
+    v = np.zeros(asm.nv)
+    qp = HybridQP(asm, load_sharing="inertia")
+    ctx = qp.evaluate(q, v)
+    W = _spd(12)
+    first = (ctx.grasp_matrix, ctx.generalized_inverse(None), ctx.generalized_inverse(W), ctx.internal_projector(W))
+    kept = [a.copy() for a in first]
+    Q = grasp_matrix(asm.grasp_offsets(asm.create_data(), q))
+    np.testing.assert_allclose(first[0], Q, atol=1e-12)
+    np.testing.assert_allclose(first[1], np.linalg.pinv(Q), atol=1e-10)
+    W_inv = np.linalg.inv(W)
+    np.testing.assert_allclose(first[2], W_inv @ Q.T @ np.linalg.inv(Q @ W_inv @ Q.T), atol=1e-10)
+    np.testing.assert_allclose(first[3], np.eye(12) - first[2] @ Q, atol=1e-10)
+    qp.evaluate(q + 0.01, v)  # another step: new arrays, the old ones untouched
+    second = (ctx.grasp_matrix, ctx.generalized_inverse(None), ctx.generalized_inverse(W), ctx.internal_projector(W))
+    for a, b, c in zip(first, second, kept, strict=True):
+        assert a is not b
+        np.testing.assert_array_equal(a, c)
 
 
 # ----------------------------------------------------------------------------------------- internal-force basis
