@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 
 from formulations.assembly import Assembly
 from formulations.errors import UnknownNameError
+from formulations.jit import kernel
 from qphybrid.context import StepContext
 
 Array = NDArray[np.float64]
@@ -39,6 +40,111 @@ Array = NDArray[np.float64]
 ELIMINATIONS: tuple[str, ...] = ("reduced", "torques", "none")
 
 __all__ = ["ELIMINATIONS", "Elimination", "object_inverse_inertia"]
+
+_NO_L = np.zeros((0, 0))  # the L of _tau_rows when identity=True
+
+
+@kernel
+def _object_maps(Minv: Array, J_u: Array, h_u: Array, K: Array, k0: Array) -> None:
+    """``K = M_uu^-1 J_u^T`` and ``k0 = -M_uu^-1 h_u`` into ``K``, ``k0`` (compiled): ``qdd_u = K lam + k0``."""
+    nu, nc = K.shape
+    for i in range(nu):
+        for c in range(nc):
+            acc = 0.0
+            for j in range(nu):
+                acc += Minv[i, j] * J_u[c, j]
+            K[i, c] = acc
+        acc = 0.0
+        for j in range(nu):
+            acc += Minv[i, j] * h_u[j]
+        k0[i] = -acc
+
+
+@kernel
+def _qdd_rows_reduced(L: Array, K: Array, k0: Array, A: Array, b: Array, lam0: int, object_only: bool) -> None:
+    """Rows ``L qdd`` with ``qdd = [z_arms; K lam + k0]`` (compiled): ``A = [L_a, L_u K]``, ``b -= L_u k0``.
+
+    ``L`` is ``k x nv``, its first ``n_a = nv - nu`` columns the arms'; ``object_only``: ``L_a = 0``
+    (those columns of ``A`` are left as they are).
+    """
+    k = L.shape[0]
+    nu, nc = K.shape
+    na = L.shape[1] - nu
+    for i in range(k):
+        if not object_only:
+            for j in range(na):
+                A[i, j] = L[i, j]
+        for c in range(nc):
+            acc = 0.0
+            for j in range(nu):
+                acc += L[i, na + j] * K[j, c]
+            A[i, lam0 + c] = acc
+        acc = 0.0
+        for j in range(nu):
+            acc += L[i, na + j] * k0[j]
+        b[i] -= acc
+
+
+@kernel
+def _tau_rows(L: Array, identity: bool, M_a: Array, J_aT: Array, h_a: Array, A: Array, b: Array, lam0: int) -> None:
+    """Rows ``L tau`` with ``tau = M_a qdd + h_a - J_a^T lam`` (compiled): ``A = [L M_a, -L J_a^T]``, ``b -= L h_a``.
+
+    ``identity``: ``L = I`` (``L`` is not read).  ``qdd`` is the first ``M_a.shape[1]`` columns of ``z``.
+    """
+    na, nq = M_a.shape
+    nc = J_aT.shape[1]
+    if identity:
+        for i in range(na):
+            for j in range(nq):
+                A[i, j] = M_a[i, j]
+            for c in range(nc):
+                A[i, lam0 + c] = -J_aT[i, c]
+            b[i] -= h_a[i]
+        return
+    for i in range(L.shape[0]):
+        for j in range(nq):
+            acc = 0.0
+            for r in range(na):
+                acc += L[i, r] * M_a[r, j]
+            A[i, j] = acc
+        for c in range(nc):
+            acc = 0.0
+            for r in range(na):
+                acc += L[i, r] * J_aT[r, c]
+            A[i, lam0 + c] = -acc
+        acc = 0.0
+        for r in range(na):
+            acc += L[i, r] * h_a[r]
+        b[i] -= acc
+
+
+@kernel
+def _decode(
+    z: Array, M_a: Array, h_a: Array, J_aT: Array, K: Array, k0: Array, lam0: int, reduced: bool
+) -> tuple[Array, Array]:
+    """``(qdd, tau)`` from ``z`` (compiled): ``tau = M_a z_qdd + h_a - J_a^T lam``; ``reduced``:
+    ``qdd = [z_arms; K lam + k0]``, else ``qdd`` is empty (it is ``z[:nv]``)."""
+    na, nq = M_a.shape
+    nu, nc = K.shape
+    qdd = np.empty(na + nu if reduced else 0)
+    for i in range(qdd.shape[0]):
+        if i < na:
+            qdd[i] = z[i]
+        else:
+            acc = 0.0
+            for c in range(nc):
+                acc += K[i - na, c] * z[lam0 + c]
+            qdd[i] = acc + k0[i - na]
+    tau = np.empty(na)
+    for i in range(na):
+        acc = 0.0
+        for j in range(nq):
+            acc += M_a[i, j] * z[j]
+        lam_part = 0.0
+        for c in range(nc):
+            lam_part += J_aT[i, c] * z[lam0 + c]
+        tau[i] = (acc + h_a[i]) - lam_part
+    return qdd, tau
 
 
 def object_inverse_inertia(assembly: Assembly) -> Array | None:
@@ -112,7 +218,6 @@ class Elimination:
         self.K = np.zeros((nu, nc))
         self.k0 = np.zeros(nu)
         self._Minv = np.zeros((nu, nu)) if self.Minv_u is None else self.Minv_u
-        self._neg_Minv = -self._Minv
         self.M_a = M[:na, : self.n_qdd]
         self.h_a = h[:na]
         self.J_aT = J[:, :na].T
@@ -121,8 +226,7 @@ class Elimination:
     def update(self) -> None:
         """The maps at the context's current state (``K``, ``k0`` for ``"reduced"``)."""
         if self.reduced:
-            np.dot(self._Minv, self.J_u.T, out=self.K)
-            np.dot(self._neg_Minv, self.h_u, out=self.k0)
+            _object_maps(self._Minv, self.J_u, self.h_u, self.K, self.k0)
 
     # ------------------------------------------------------------------ rows on each block
     def qdd_rows(self, L: Array, A: Array, b: Array, *, object_only: bool = False) -> None:
@@ -130,12 +234,7 @@ class Elimination:
         if not self.reduced:
             A[:, : self.nv] = L
             return
-        na = self.na
-        Lu = L[:, na:]
-        if not object_only:
-            A[:, :na] = L[:, :na]
-        A[:, self.lam] = Lu @ self.K
-        b -= Lu @ self.k0
+        _qdd_rows_reduced(L, self.K, self.k0, A, b, self.lam.start, object_only)
 
     def qdd_columns(self, cols: NDArray[np.intp]) -> NDArray[np.intp] | None:
         """The columns of ``z`` that hold ``qdd[cols]`` one to one, or ``None`` when they are not all there."""
@@ -151,16 +250,7 @@ class Elimination:
             else:
                 A[:, self.tau] = L
             return
-        nq = self.n_qdd
-        if L is None:
-            A[:, :nq] = self.M_a
-            np.negative(self.J_aT, out=A[:, self.lam])
-            b -= self.h_a
-            return
-        A[:, :nq] = L @ self.M_a
-        A[:, self.lam] = L @ self.J_aT
-        np.negative(A[:, self.lam], out=A[:, self.lam])
-        b -= L @ self.h_a
+        _tau_rows(_NO_L if L is None else L, L is None, self.M_a, self.J_aT, self.h_a, A, b, self.lam.start)
 
     def tau_map(self) -> tuple[Array, Array]:
         """``(T_z, t_0)`` with ``tau = T_z z + t_0`` (a new array each call)."""
@@ -185,16 +275,7 @@ class Elimination:
     def decode(self, z: Array) -> tuple[Array, Array, Array]:
         """``(qdd, tau, lam)`` from the core variables ``z`` (new arrays)."""
         lam = z[self.lam]
-        if self.reduced:
-            qdd_u = self.K @ lam
-            qdd_u += self.k0
-            qdd = np.concatenate((z[: self.na], qdd_u))
-        else:
-            qdd = z[: self.nv]
         if self.full:
-            tau = z[self.tau]
-        else:
-            tau = self.M_a @ z[: self.n_qdd]
-            tau += self.h_a
-            tau -= self.J_aT @ lam
-        return qdd, tau, lam
+            return z[: self.nv], z[self.tau], lam
+        qdd, tau = _decode(z, self.M_a, self.h_a, self.J_aT, self.K, self.k0, self.lam.start, self.reduced)
+        return (qdd if self.reduced else z[: self.nv]), tau, lam

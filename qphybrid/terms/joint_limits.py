@@ -69,6 +69,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from formulations._checks import finite, positive
 from formulations.errors import ParameterError, ShapeError
+from formulations.jit import kernel
 from formulations.limits import JointLimits
 from qphybrid.terms.base import Shape, Term
 
@@ -109,6 +110,51 @@ def _horizon(value: ArrayLike, n: int, name: str) -> Array:
     if not np.all(np.isfinite(arr) & (arr > 0)):
         raise ParameterError(f"{name} must be finite and > 0 [s], got {arr.tolist()}")
     return arr
+
+
+@kernel
+def _bounds(
+    C: Array, q: Array, v: Array, qx: NDArray[np.intp], vx: NDArray[np.intp], is_open: bool, out: Array, tol: float
+) -> None:
+    """The rows' bounds ``(lo, hi)`` at ``(q, v)`` and, for ``tol >= 0``, the thresholds of ``active()``.
+
+    Compiled, one pass per joint ``k``.  ``C = [C0 (4 rows); Cv (4 rows); Cx]``: the bounds
+    ``[position hi; position lo; velocity hi; velocity lo]`` are ``C0 + Cv v_k`` plus ``Cx q_k`` on
+    the position rows (module docstring); ``hi = min`` of the two upper ones, ``lo = max`` of the
+    lower ones, the position ones alone where ``lo > hi``; ``is_open``: clipped to ``+-OPEN``.
+    ``out = [lo; hi; lo_t; hi_t]`` with the thresholds ``lo_t = lo + tol (1 + |lo|)`` and ``hi_t =
+    hi - tol (1 + |hi|)`` (rows 2, 3 untouched when ``tol < 0``).
+    """
+    for k in range(out.shape[1]):
+        vk = v[vx[k]]
+        xq = C[8, k] * q[qx[k]]
+        p_hi = C[4, k] * vk + C[0, k] + xq
+        p_lo = C[5, k] * vk + C[1, k] + xq
+        v_hi = C[6, k] * vk + C[2, k]
+        v_lo = C[7, k] * vk + C[3, k]
+        hi = min(p_hi, v_hi)
+        lo = max(p_lo, v_lo)
+        if lo > hi:  # beyond a limit: the position rows win
+            hi, lo = p_hi, p_lo
+        if is_open:
+            hi = min(max(hi, -OPEN), OPEN)
+            lo = min(max(lo, -OPEN), OPEN)
+        out[0, k] = lo
+        out[1, k] = hi
+        if tol >= 0.0:
+            out[2, k] = abs(lo) * tol + (lo + tol)
+            out[3, k] = abs(hi) * (-tol) + (hi - tol)
+
+
+@kernel
+def _active(a: Array, vx: NDArray[np.intp], lo_t: Array, hi_t: Array) -> NDArray[np.int8]:
+    """``+1`` where ``a[vx_k] >= hi_t_k``, ``-1`` where ``a[vx_k] <= lo_t_k`` (both: 0), else 0 (compiled)."""
+    n = vx.shape[0]
+    out = np.zeros(n, dtype=np.int8)
+    for k in range(n):
+        x = a[vx[k]]
+        out[k] = (1 if x >= hi_t[k] else 0) - (1 if x <= lo_t[k] else 0)
+    return out
 
 
 def _as_slice(index: NDArray[np.intp]) -> slice | NDArray[np.intp]:
@@ -187,18 +233,21 @@ class JointLimitBounds(Term):
         self._Cx = np.where(has_q[keep], -1.0 / hh, 0.0)  # joints with no position: no position term
         self._Cv = np.array([-hs / hh, -hs / hh, -1.0 / hv_k, -1.0 / hv_k])
         self._qx = np.where(has_q[keep], limits.q_index[keep], 0)
-        # the usual layout: the limited joints are v[k0:k0+n] and q[j0:j0+n] (slices, no gather)
+        # the usual layout: the limited joints are v[k0:k0+n] (a slice, no gather)
         self._vs: slice | NDArray[np.intp] = _as_slice(self.v_index)
-        self._qs: slice | NDArray[np.intp] = _as_slice(self._qx)
         C0 = self._C0
         #: some side of some row has no bound (a one-sided position limit and no velocity limit)
         self._open = bool(np.any(np.isinf(C0[0]) & np.isinf(C0[2])) or np.any(np.isinf(C0[1]) & np.isinf(C0[3])))
-        self._B = np.zeros((4, keep.size))
-        self._tmp = np.zeros(keep.size)
+        # the kernel's coefficients [C0; Cv; Cx] and its output [lo; hi; lo_t; hi_t] (lo, hi: views)
+        self._C = np.ascontiguousarray(np.vstack([C0, self._Cv, self._Cx]))
+        self._vx = np.ascontiguousarray(self.v_index, dtype=np.intp)
+        self._qxi = np.ascontiguousarray(self._qx, dtype=np.intp)
+        self._out = np.empty((4, keep.size))
+        self._out[0], self._out[1] = -np.inf, np.inf
+        self._out[2], self._out[3] = -np.inf, np.inf
         self._tol = 0.0
-        self.lo = np.full(keep.size, -np.inf)
-        self.hi = np.full(keep.size, np.inf)
-        self._lo_t, self._hi_t = self.lo.copy(), self.hi.copy()
+        self.lo, self.hi = self._out[0], self._out[1]
+        self._lo_t, self._hi_t = self._out[2], self._out[3]
         self.L: Array = np.zeros((0, 0))
 
     @property
@@ -226,38 +275,23 @@ class JointLimitBounds(Term):
         where the two disagree (only beyond a limit).  Kept in :attr:`lo`, :attr:`hi` (overwritten
         by the next call).
         """
-        B, tmp = self._B, self._tmp
-        np.multiply(self._Cv, v[self._vs], out=B)
-        B += self._C0
-        np.multiply(self._Cx, q[self._qs], out=tmp)
-        B[:2] += tmp
-        hi = np.minimum(B[0], B[2], out=self.hi)
-        lo = np.maximum(B[1], B[3], out=self.lo)
-        clash = lo > hi
-        if clash.any():
-            hi[clash], lo[clash] = B[0, clash], B[1, clash]
-        if self._open:  # finite stand-ins for the open sides (never active), for the thresholds below
-            np.clip(hi, -OPEN, OPEN, out=hi)
-            np.clip(lo, -OPEN, OPEN, out=lo)
-        return lo, hi
+        # open sides get finite stand-ins (never active), for the thresholds of fill()
+        q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
+        _bounds(self._C, q, v, self._qxi, self._vx, self._open, self._out, -1.0)
+        return self.lo, self.hi
 
     def fill(self, w: Writer, ctx: StepContext, command: Command) -> None:
-        lo, hi = self.bounds(ctx.q, ctx.v)
-        w.ineq_sides(lo, hi)
-        # the thresholds of active(): at a bound to within tol (1 + |bound|)
-        tol = self._tol
-        np.multiply(np.abs(hi), -tol, out=self._hi_t)
-        self._hi_t += hi - tol
-        np.multiply(np.abs(lo), tol, out=self._lo_t)
-        self._lo_t += lo + tol
+        # the bounds and the thresholds of active(), at a bound to within tol (1 + |bound|), in one pass
+        _bounds(self._C, ctx.q, ctx.v, self._qxi, self._vx, self._open, self._out, self._tol)
+        w.ineq_sides(self.lo, self.hi)
 
     def active(self, qdd: Array, tol: float | None = None) -> NDArray[np.int8]:
         """Per limited joint: ``+1`` where ``qdd`` is at (or past) its upper bound, ``-1`` at its lower, else 0.
 
         Within ``tol (1 + |bound|)`` of the bound (default: the QP's ``active_tol``).
         """
-        a = qdd[self._vs]
         if tol is None:
-            return np.subtract(a >= self._hi_t, a <= self._lo_t, dtype=np.int8)
+            return _active(qdd, self._vx, self._lo_t, self._hi_t)
+        a = qdd[self._vs]
         up = a >= self.hi - tol * (1.0 + np.abs(self.hi))
         return np.subtract(up, a <= self.lo + tol * (1.0 + np.abs(self.lo)), dtype=np.int8)
