@@ -75,9 +75,13 @@ class Writer:
 
     # ------------------------------------------------------------------ equalities
     def eq_qdd(self, L: Array, b: Array, *, object_only: bool = False, rows: slice | None = None) -> None:
-        """Rows ``L qdd = b`` (``L`` is ``k x nv``); ``rows`` picks part of this term's equalities."""
+        """Rows ``L qdd = b`` (``L`` is ``k x nv``); ``rows`` picks part of this term's equalities.
+
+        ``b`` may be this writer's own :attr:`b` (a term that wrote its right-hand side there).
+        """
         Az, bb = (self.Az, self.b) if rows is None else (self.Az[rows], self.b[rows])
-        bb[:] = b
+        if b is not bb:
+            bb[:] = b
         self.elim.qdd_rows(L, Az, bb, object_only=object_only)
 
     def eq_columns(self, cols: IntArray, b: Array, *, rows: slice | None = None) -> None:

@@ -8,6 +8,7 @@ wrench, torque target), the options of :class:`~qphybrid.qp.HybridQP`
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -185,6 +186,11 @@ class SoftConstraints:
 # --------------------------------------------------------------------------- the solution
 
 
+def _named(names: tuple[str, ...], flags: NDArray[np.int8]) -> tuple[str, ...]:
+    """The ``names`` whose flag is non-zero (the flags as Python ints: cheaper than NumPy scalars)."""
+    return tuple(n for n, a in zip(names, flags.tolist(), strict=True) if a)
+
+
 @dataclass(frozen=True, eq=False)
 class Solution:
     """What :meth:`HybridQP.solve` returns.
@@ -231,19 +237,27 @@ class Solution:
     @property
     def active_limits(self) -> tuple[str, ...]:
         """Names of the joints whose torque is at a limit."""
-        if not self.limit_active.any():
-            return ()
-        return tuple(n for n, a in zip(self.joint_names, self.limit_active, strict=True) if a)
+        return _named(self.joint_names, self.limit_active)
 
     @property
     def active_joint_limits(self) -> tuple[str, ...]:
         """Names of the joints whose acceleration is at a joint-limit bound (position or velocity)."""
-        return tuple(n for n, a in zip(self.joint_limit_names, self.joint_limit_active, strict=True) if a)
+        return _named(self.joint_limit_names, self.joint_limit_active)
 
     @property
     def max_slack(self) -> float:
         """The largest slack (0 when every soft inequality holds)."""
-        return max((float(s.max()) for s in self.slacks.values() if s.size), default=0.0)
+        best = 0.0
+        first = True
+        for s in self.slacks.values():
+            if not s.size:
+                continue
+            vals = s.tolist()  # Python floats: cheaper than a NumPy reduction on a few entries
+            # a nan or an inf (or an overflowing sum): NumPy's max, which propagates nan
+            m = max(vals) if math.isfinite(sum(vals)) else float(s.max())
+            best = m if first else max(best, m)
+            first = False
+        return best
 
     @property
     def F_s(self) -> Array:

@@ -64,25 +64,26 @@ def _object_maps(Minv: Array, J_u: Array, h_u: Array, K: Array, k0: Array) -> No
 def _qdd_rows_reduced(L: Array, K: Array, k0: Array, A: Array, b: Array, lam0: int, object_only: bool) -> None:
     """Rows ``L qdd`` with ``qdd = [z_arms; K lam + k0]`` (compiled): ``A = [L_a, L_u K]``, ``b -= L_u k0``.
 
-    ``L`` is ``k x nv``, its first ``n_a = nv - nu`` columns the arms'; ``object_only``: ``L_a = 0``
-    (those columns of ``A`` are left as they are).
+    ``docs/qp.md``, "Elimination".  ``L`` is ``k x nv``, its first ``n_a = nv - nu`` columns the
+    arms'; ``object_only``: ``L_a = 0`` (those columns of ``A`` are left as they are).  The
+    products go through BLAS, as NumPy's: the reduced problems of :mod:`qphybrid.reduction` are
+    sensitive to their round-off (a millimetre scene's Hessian must come out the identity to 1e-9).
     """
     k = L.shape[0]
     nu, nc = K.shape
     na = L.shape[1] - nu
+    if k == 0:
+        return
+    Lu = np.ascontiguousarray(L[:, na:])
+    s = np.dot(Lu, k0)
+    LK = np.dot(Lu, K) if nc else np.zeros((k, 0))
     for i in range(k):
         if not object_only:
             for j in range(na):
                 A[i, j] = L[i, j]
         for c in range(nc):
-            acc = 0.0
-            for j in range(nu):
-                acc += L[i, na + j] * K[j, c]
-            A[i, lam0 + c] = acc
-        acc = 0.0
-        for j in range(nu):
-            acc += L[i, na + j] * k0[j]
-        b[i] -= acc
+            A[i, lam0 + c] = LK[i, c]
+        b[i] -= s[i]
 
 
 @kernel

@@ -44,6 +44,7 @@ from numpy.typing import ArrayLike, NDArray
 from formulations._checks import torque_limits
 from formulations.assembly import Assembly
 from formulations.errors import ParameterError, ShapeError
+from formulations.jit import kernel
 from formulations.limits import JointLimits
 from qphybrid._checks import _states, trusted
 from qphybrid.assembler import Layout
@@ -423,8 +424,7 @@ class HybridQP:
             res = self.solver.solve(lay.problem)
         x = res.x  # a fresh array per solve: the views below are safe to keep
         qdd, tau, lam = self.elim.decode(x)
-        active = (tau >= self._hi_active).astype(np.int8)
-        active[tau <= self._lo_active] = -1
+        active = _torque_limit_active(tau, self._lo_active, self._hi_active)
         jl = self.joint_limits
         nz0 = lay.nz0
         return trusted(
@@ -472,3 +472,19 @@ class HybridQP:
     def last_problem(self) -> Problem | None:
         """The problem of the last :meth:`solve` (its arrays are reused next step: ``.copy()`` to keep it)."""
         return None if self._last is None else self._last.problem
+
+
+@kernel
+def _torque_limit_active(tau: Array, lo_t: Array, hi_t: Array) -> NDArray[np.int8]:
+    """:attr:`Solution.limit_active` (compiled): ``+1`` where ``tau >= hi_t``, ``-1`` where ``tau <= lo_t`` (it wins).
+
+    ``lo_t``, ``hi_t``: the torque box moved inwards by ``active_tol (1 + |bound|)``.
+    """
+    n = tau.shape[0]
+    out = np.zeros(n, dtype=np.int8)
+    for i in range(n):
+        if tau[i] <= lo_t[i]:
+            out[i] = -1
+        elif tau[i] >= hi_t[i]:
+            out[i] = 1
+    return out

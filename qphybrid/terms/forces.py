@@ -11,12 +11,13 @@ r"""Force terms of the per-step QP: surface-force targets, internal-wrench targe
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, cast
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from formulations.errors import ShapeError
+from formulations.jit import kernel
 from qphybrid._checks import _sized
 from qphybrid.terms.base import Shape, Term
 
@@ -31,6 +32,51 @@ IntArray = NDArray[np.intp]
 
 __all__ = ["InternalForce", "SurfaceForce", "WrenchMetric"]
 
+_NONE = np.zeros((0, 0))  # an absent matrix of _internal_cost
+
+
+@kernel
+def _internal_cost(
+    P: Array, q: Array, idx: IntArray, f: Array, Qp: Array, Q: Array, W: Array, c_ls: float, P_int: Array, c_int: float
+) -> None:
+    """The step's internal-wrench objective on ``lam``'s grasp entries ``idx`` (compiled; seed Part III eq 28).
+
+    ``f* = f - Q_W^+ (Q_s f)`` (the internal part of the target), then ``q -= c_ls W f*`` (``W`` of
+    size 0: none; the load-sharing metric recentred on ``f*``) and, for ``c_int > 0``,
+    ``P += c_int P_W^T P_W`` and ``q -= c_int P_W^T f*`` (``w |P_W F_s - f*|^2``).
+    """
+    n = f.shape[0]
+    m = Q.shape[0]
+    fo = np.empty(m)
+    for r in range(m):
+        acc = 0.0
+        for j in range(n):
+            acc += Q[r, j] * f[j]
+        fo[r] = acc
+    fs = np.empty(n)
+    for i in range(n):
+        acc = 0.0
+        for r in range(m):
+            acc += Qp[i, r] * fo[r]
+        fs[i] = f[i] - acc
+    if W.shape[0]:
+        for i in range(n):
+            acc = 0.0
+            for j in range(n):
+                acc += W[i, j] * fs[j]
+            q[idx[i]] -= c_ls * acc
+    if c_int > 0.0:
+        for i in range(n):
+            acc = 0.0
+            for r in range(n):
+                acc += P_int[r, i] * fs[r]
+            q[idx[i]] -= c_int * acc
+            for j in range(n):
+                acc = 0.0
+                for r in range(n):
+                    acc += P_int[r, i] * P_int[r, j]
+                P[idx[i], idx[j]] += c_int * acc
+
 
 class SurfaceForce(Term):
     """The command's surface normal forces ``lam*``: equalities with ``lam_hard``, else a weighted cost."""
@@ -41,6 +87,9 @@ class SurfaceForce(Term):
         self.hard = hard
         self.n = qp.n_surf
         self.cols = qp.elim.lam.start + qp.surface_rows
+        c = self.cols
+        run = c.size > 0 and bool(np.array_equal(c, np.arange(c[0], c[0] + c.size)))
+        self._cs: slice | IntArray = slice(int(c[0]), int(c[-1]) + 1) if run else c  # a view when contiguous
         self.rho = qp.weights.augmented
 
     def shape(self, qp: HybridQP, command: Command) -> Shape:
@@ -65,7 +114,7 @@ class SurfaceForce(Term):
         if self.hard:
             w.b[:] = lam_t
             if self.rho > 0:
-                w.q[self.cols] -= 2.0 * self.rho * lam_t
+                w.q[self._cs] -= 2.0 * self.rho * lam_t
         else:
             w.cost_columns(self.cols, lam_t, command.lam_weight)
 
@@ -101,7 +150,6 @@ class InternalForce(Term):
         self.W_int = qp.W_int  # None: Moore-Penrose
         self.W = qp.W  # the wrench metric's W (None for "torque")
         self.w_ls = qp.w_ls
-        self._ix: tuple[IntArray, IntArray] | None = None
         self._idx: IntArray | None = None
 
     def shape(self, qp: HybridQP, command: Command) -> Shape:
@@ -110,14 +158,19 @@ class InternalForce(Term):
     def fill(self, w: Writer, ctx: StepContext, command: Command) -> None:
         assert command.f_int is not None  # the term exists only when the command has f_int
         f = _sized(command.f_int, self.n_g, "Command f_int (stacked grasp rows)")
-        f_star = f - ctx.generalized_inverse(self.W_int) @ (ctx.grasp_matrix @ f)  # P_W f, the internal part
         wi = float(command.f_int_weight)
-        if self._ix is None:
-            idx = np.arange(w.elim.lam.start, w.elim.lam.stop)[self.rows]
-            self._ix, self._idx = cast(tuple[IntArray, IntArray], np.ix_(idx, idx)), idx
-        if self.W is not None:  # the load-sharing piece centred on f*: (F - f*)^T W (F - f*)
-            w.q[self._idx] -= 2.0 * self.w_ls * (self.W @ f_star)
-        if wi > 0.0:
-            P_int = ctx.internal_projector(self.W_int)
-            w.P[self._ix] += 2.0 * wi * (P_int.T @ P_int)
-            w.q[self._idx] -= 2.0 * wi * (P_int.T @ f_star)
+        if self._idx is None:
+            self._idx = np.ascontiguousarray(np.arange(w.elim.lam.start, w.elim.lam.stop)[self.rows], dtype=np.intp)
+        # f* = P_W f, the internal part; the load-sharing piece centred on it, (F - f*)^T W (F - f*); w |P_W F - f*|^2
+        _internal_cost(
+            w.P,
+            w.q,
+            self._idx,
+            np.asarray(f, dtype=float),
+            ctx.generalized_inverse(self.W_int),
+            ctx.grasp_matrix,
+            _NONE if self.W is None else self.W,
+            2.0 * self.w_ls,
+            ctx.internal_projector(self.W_int) if wi > 0.0 else _NONE,
+            2.0 * wi,
+        )

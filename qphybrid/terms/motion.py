@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from formulations.errors import ShapeError
+from formulations.jit import kernel
 from qphybrid.terms.base import Shape, Term
 
 if TYPE_CHECKING:
@@ -31,6 +32,25 @@ IntArray = NDArray[np.intp]
 __all__ = ["ConstraintConsistency", "MotionTask", "arm_columns", "task_kind"]
 
 
+@kernel
+def _consistency_rhs(drift: Array, J: Array, v: Array, phi: Array, kd: float, kp: float, out: Array) -> None:
+    """``out = -J_c' qd - k_d J_c qd - k_p Phi`` (compiled; seed Part II eq 16, ``docs/qp.md``, "Baumgarte").
+
+    A zero gain leaves its term out (``J_c qd`` is not computed for ``k_d = 0``, ``Phi`` not read for ``k_p = 0``).
+    """
+    n = J.shape[1]
+    for i in range(out.shape[0]):
+        r = -drift[i]
+        if kd:
+            acc = 0.0
+            for j in range(n):
+                acc += J[i, j] * v[j]
+            r -= kd * acc
+        if kp:
+            r -= kp * phi[i]
+        out[i] = r
+
+
 class ConstraintConsistency(Term):
     """``J_c qdd = -(J_c' qd + k_d J_c qd + k_p Phi)`` over every closure constraint."""
 
@@ -43,12 +63,8 @@ class ConstraintConsistency(Term):
         return Shape(eq=qp.nc)
 
     def fill(self, w: Writer, ctx: StepContext, command: Command) -> None:
-        rhs = np.negative(ctx.drift)
-        if self.kd:
-            rhs -= self.kd * (ctx.J @ ctx.v)
-        if self.kp:
-            rhs -= self.kp * ctx.phi
-        w.eq_qdd(ctx.J, rhs)
+        _consistency_rhs(ctx.drift, ctx.J, ctx.v, ctx.phi, self.kd, self.kp, w.b)  # the rows' b, in place
+        w.eq_qdd(ctx.J, w.b)
 
 
 _ARM_COLUMNS: dict[int, tuple[IntArray, int, bool]] = {}
