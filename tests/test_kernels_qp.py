@@ -23,6 +23,7 @@ from qphybrid.qp import HybridQP, JointAccelerationTask, ObjectAccelerationTask,
 from qphybrid.terms.forces import _internal_cost
 from qphybrid.terms.joint_limits import OPEN, JointLimitBounds, _active, _bounds
 from qphybrid.terms.motion import _consistency_rhs
+from qphybrid.terms.regularization import _null_space_cost
 from tests.scenes import (
     planar_two_link_on_wall,
     three_arms_object,
@@ -376,3 +377,64 @@ def test_active_names(solution: Solution):
         assert sol.active_joint_limits == expected
     sol = dataclasses.replace(solution, joint_limit_active=np.zeros(0, np.int8), joint_limit_names=())
     assert sol.active_joint_limits == ()
+
+
+# --------------------------------------------------------------------------- the regularization's null space
+
+
+def null_space_reference(P, D, cols, free, eps):
+    T = D[:, cols][:, free]
+    T = T[np.any(T != 0.0, axis=1)]
+    n_free = int(free.sum())
+    if n_free == 0:
+        return P
+    if T.shape[0] == 0:
+        N = np.eye(n_free)
+    else:
+        _, s, Vt = np.linalg.svd(T, full_matrices=True)
+        rank = int(np.count_nonzero(s > 1e-9 * s[0]))
+        if rank >= n_free:
+            return P
+        N = Vt[rank:].T
+    idx = np.arange(cols.start, cols.stop)[free]
+    P = P.copy()
+    P[np.ix_(idx, idx)] += 2.0 * eps * (N @ N.T)
+    return P
+
+
+@pytest.mark.parametrize(
+    ("rows", "n_arm", "case"),
+    [
+        (13, 7, "plain"),  # full column rank: nothing
+        (3, 7, "plain"),  # a redundant spatial arm: a null space
+        (8, 7, "plain"),
+        (1, 2, "plain"),  # the planar arm on the wall
+        (4, 7, "zero rows"),
+        (4, 7, "all zero"),  # no row: N = I
+        (4, 7, "covered"),
+        (4, 7, "all covered"),
+        (6, 7, "rank deficient"),
+        (0, 3, "plain"),
+    ],
+)
+def test_null_space_cost(rows, n_arm, case):
+    nv = 2 * n_arm + 6
+    D = RNG.standard_normal((rows, nv))
+    free = np.ones(n_arm, bool)
+    if case == "zero rows":
+        D[1] = 0.0
+        D[3, :n_arm] = 0.0  # zero on this arm only
+    elif case == "all zero":
+        D[:] = 0.0
+    elif case == "covered":
+        free[[1, 4]] = False
+    elif case == "all covered":
+        free[:] = False
+    elif case == "rank deficient":
+        D[3] = 2.0 * D[0] - D[1]
+        D[5] = D[2]
+    for cols in (slice(0, n_arm), slice(n_arm, 2 * n_arm)):
+        P = RNG.standard_normal((nv + 4, nv + 4))
+        expected = null_space_reference(P, D, cols, free, 1e-4)
+        _null_space_cost(P, D, cols.start, free, 1e-4)
+        close(P, expected)

@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, cast
 import numpy as np
 from numpy.typing import NDArray
 
+from formulations.jit import kernel
 from qphybrid.terms.base import Shape, Term
 from qphybrid.terms.motion import arm_columns
 
@@ -35,6 +36,56 @@ Array = NDArray[np.float64]
 IntArray = NDArray[np.intp]
 
 __all__ = ["Regularization"]
+
+
+@kernel
+def _null_space_cost(P: Array, D: Array, c0: int, free: NDArray[np.bool_], eps: float) -> None:
+    """``P[idx, idx] += 2 eps N N^T`` for one arm (compiled; module docstring, piece 1).
+
+    The arm's columns are ``c0, c0 + 1, ...`` of ``D`` (``J_c`` stacked with the dense task rows),
+    ``idx`` those with ``free`` set; ``N`` spans the null space of ``D``'s non-zero rows on them
+    (the identity when every row is zero; nothing when they have full column rank: rank by
+    ``s > 1e-9 s_max``).
+    """
+    n_free = 0
+    for j in range(free.shape[0]):
+        if free[j]:
+            n_free += 1
+    if n_free == 0:
+        return
+    idx = np.empty(n_free, dtype=np.intp)
+    k = 0
+    for j in range(free.shape[0]):
+        if free[j]:
+            idx[k] = c0 + j
+            k += 1
+    T = np.empty((D.shape[0], n_free))
+    m = 0
+    for r in range(D.shape[0]):
+        nonzero = False
+        for k in range(n_free):
+            T[m, k] = D[r, idx[k]]
+            nonzero = nonzero or T[m, k] != 0.0
+        if nonzero:
+            m += 1
+    if m == 0:
+        N = np.eye(n_free)
+    else:
+        _, sv, Vt = np.linalg.svd(T[:m], full_matrices=True)
+        rank = 0
+        for i in range(sv.shape[0]):
+            if sv[i] > 1e-9 * sv[0]:
+                rank += 1
+        if rank >= n_free:
+            return
+        N = np.ascontiguousarray(Vt[rank:].T)
+    c = 2.0 * eps
+    for a in range(n_free):
+        for b in range(n_free):
+            acc = 0.0
+            for r in range(N.shape[1]):
+                acc += N[a, r] * N[b, r]
+            P[idx[a], idx[b]] += c * acc
 
 
 class Regularization(Term):
@@ -107,20 +158,8 @@ class Regularization(Term):
     def _null_space(self, P: Array, J: Array, dense: list[Array], eps: float) -> None:
         """``2 eps N_i N_i^T`` on each arm's free joints (``covered`` joints are left out)."""
         covered = self.covered
+        D = np.vstack([J, *dense]) if dense else J
+        if D.dtype != np.float64:
+            D = D.astype(np.float64)
         for cols in self.qp.arm_cols:
-            free = ~covered[cols]
-            n_free = int(np.count_nonzero(free))
-            if n_free == 0:
-                continue
-            T = np.vstack([J[:, cols]] + [L[:, cols] for L in dense])[:, free]
-            T = T[np.any(T != 0.0, axis=1)]
-            if T.shape[0] == 0:
-                N = np.eye(n_free)
-            else:
-                _, s, Vt = np.linalg.svd(T, full_matrices=True)
-                rank = int(np.count_nonzero(s > 1e-9 * s[0]))
-                if rank >= n_free:
-                    continue
-                N = Vt[rank:].T
-            idx = np.arange(cols.start, cols.stop)[free]
-            P[np.ix_(idx, idx)] += 2.0 * eps * (N @ N.T)
+            _null_space_cost(P, D, cols.start, ~covered[cols], eps)
