@@ -46,7 +46,11 @@ _NO_L = np.zeros((0, 0))  # the L of _tau_rows when identity=True
 
 @kernel
 def _object_maps(Minv: Array, J_u: Array, h_u: Array, K: Array, k0: Array) -> None:
-    """``K = M_uu^-1 J_u^T`` and ``k0 = -M_uu^-1 h_u`` into ``K``, ``k0`` (compiled): ``qdd_u = K lam + k0``."""
+    """``K = M_uu^-1 J_u^T`` and ``k0 = -M_uu^-1 h_u`` into ``K``, ``k0`` (compiled): ``qdd_u = K lam + k0``.
+
+    The object rows of the dynamics (seed Part III eq 24) solved for the object's accelerations
+    (``docs/qp.md``, "Elimination").
+    """
     nu, nc = K.shape
     for i in range(nu):
         for c in range(nc):
@@ -90,7 +94,9 @@ def _qdd_rows_reduced(L: Array, K: Array, k0: Array, A: Array, b: Array, lam0: i
 def _tau_rows(L: Array, identity: bool, M_a: Array, J_aT: Array, h_a: Array, A: Array, b: Array, lam0: int) -> None:
     """Rows ``L tau`` with ``tau = M_a qdd + h_a - J_a^T lam`` (compiled): ``A = [L M_a, -L J_a^T]``, ``b -= L h_a``.
 
-    ``identity``: ``L = I`` (``L`` is not read).  ``qdd`` is the first ``M_a.shape[1]`` columns of ``z``.
+    The actuated rows of the dynamics (seed Part II eq 9a, Part III eq 24; ``docs/qp.md``,
+    "Elimination").  ``identity``: ``L = I`` (``L`` is not read).  ``qdd`` is the first
+    ``M_a.shape[1]`` columns of ``z``.
     """
     na, nq = M_a.shape
     nc = J_aT.shape[1]
@@ -124,7 +130,10 @@ def _decode(
     z: Array, M_a: Array, h_a: Array, J_aT: Array, K: Array, k0: Array, lam0: int, reduced: bool
 ) -> tuple[Array, Array]:
     """``(qdd, tau)`` from ``z`` (compiled): ``tau = M_a z_qdd + h_a - J_a^T lam``; ``reduced``:
-    ``qdd = [z_arms; K lam + k0]``, else ``qdd`` is empty (it is ``z[:nv]``)."""
+    ``qdd = [z_arms; K lam + k0]``, else ``qdd`` is empty (it is ``z[:nv]``).
+
+    ``qdd = Q_z z + q_0``, ``tau = T_z z + t_0`` of ``docs/qp.md``, "Elimination" (new arrays).
+    """
     na, nq = M_a.shape
     nu, nc = K.shape
     qdd = np.empty(na + nu if reduced else 0)

@@ -40,7 +40,7 @@ __all__ = ["Regularization"]
 
 @kernel
 def _null_space_cost(P: Array, D: Array, c0: int, free: NDArray[np.bool_], eps: float) -> None:
-    """``P[idx, idx] += 2 eps N N^T`` for one arm (compiled; module docstring, piece 1).
+    """``P[idx, idx] += 2 eps N N^T`` for one arm (compiled; piece 1 of the module docstring, ``docs/qp.md``).
 
     The arm's columns are ``c0, c0 + 1, ...`` of ``D`` (``J_c`` stacked with the dense task rows),
     ``idx`` those with ``free`` set; ``N`` spans the null space of ``D``'s non-zero rows on them
