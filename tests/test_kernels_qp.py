@@ -23,7 +23,7 @@ from qphybrid.qp import HybridQP, JointAccelerationTask, ObjectAccelerationTask,
 from qphybrid.terms.forces import _internal_cost
 from qphybrid.terms.joint_limits import OPEN, JointLimitBounds, _active, _bounds
 from qphybrid.terms.motion import _consistency_rhs
-from qphybrid.terms.regularization import _null_space_cost
+from qphybrid.terms.regularization import _augmented_cost, _null_space_cost
 from tests.scenes import (
     planar_two_link_on_wall,
     three_arms_object,
@@ -438,3 +438,17 @@ def test_null_space_cost(rows, n_arm, case):
         expected = null_space_reference(P, D, cols, free, 1e-4)
         _null_space_cost(P, D, cols.start, free, 1e-4)
         close(P, expected)
+
+
+@pytest.mark.parametrize(("m", "n"), [(19, 29), (3, 5), (1, 1), (0, 4)])
+def test_augmented_cost(m, n):
+    A = strided(m, n)
+    b = RNG.standard_normal(m)
+    P, q = RNG.standard_normal((n, n)), RNG.standard_normal(n)
+    P_ref, q_ref = P + 0.3 * (A.T @ A), q - 0.3 * (A.T @ b)
+    _augmented_cost(P, q, A, b, 0.3)
+    close(P, P_ref)
+    close(q, q_ref)
+    S = np.zeros((n, n))
+    _augmented_cost(S, np.zeros(n), A, b, 0.3)
+    np.testing.assert_array_equal(S, S.T)  # exactly symmetric

@@ -88,6 +88,27 @@ def _null_space_cost(P: Array, D: Array, c0: int, free: NDArray[np.bool_], eps: 
             P[idx[a], idx[b]] += c * acc
 
 
+@kernel
+def _augmented_cost(P: Array, q: Array, A: Array, b: Array, c: float) -> None:
+    """``P += c A^T A`` and ``q -= c A^T b`` (compiled): ``c/2 |A z - b|^2``, piece 2 of the module docstring.
+
+    ``A^T A`` is computed once per pair ``(i, j), i <= j``, so the added matrix is exactly symmetric.
+    """
+    m, n = A.shape
+    for i in range(n):
+        for j in range(i, n):
+            acc = 0.0
+            for r in range(m):
+                acc += A[r, i] * A[r, j]
+            P[i, j] += c * acc
+            if j != i:
+                P[j, i] += c * acc
+        acc = 0.0
+        for r in range(m):
+            acc += A[r, i] * b[r]
+        q[i] -= c * acc
+
+
 class Regularization(Term):
     """The null-space and augmented-Lagrangian terms (module docstring); always the last term."""
 
@@ -151,14 +172,12 @@ class Regularization(Term):
             and (qp.n_surf == 0 or lam_fixed)
         )
         if rho > 0 and lay.A.shape[0] and not definite:
-            A, b = lay.A, lay.b
-            w.P += (2.0 * rho) * (A.T @ A)
-            w.q -= (2.0 * rho) * (A.T @ b)
+            _augmented_cost(w.P, w.q, lay.A, lay.b, 2.0 * rho)
 
     def _null_space(self, P: Array, J: Array, dense: list[Array], eps: float) -> None:
         """``2 eps N_i N_i^T`` on each arm's free joints (``covered`` joints are left out)."""
         covered = self.covered
-        D = np.vstack([J, *dense]) if dense else J
+        D = np.concatenate([J, *dense], axis=0) if dense else J
         if D.dtype != np.float64:
             D = D.astype(np.float64)
         for cols in self.qp.arm_cols:
