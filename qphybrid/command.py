@@ -186,11 +186,6 @@ class SoftConstraints:
 # --------------------------------------------------------------------------- the solution
 
 
-def _named(names: tuple[str, ...], flags: NDArray[np.int8]) -> tuple[str, ...]:
-    """The ``names`` whose flag is non-zero (the flags as Python ints: cheaper than NumPy scalars)."""
-    return tuple(n for n, a in zip(names, flags.tolist(), strict=True) if a)
-
-
 @dataclass(frozen=True, eq=False)
 class Solution:
     """What :meth:`HybridQP.solve` returns.
@@ -237,12 +232,18 @@ class Solution:
     @property
     def active_limits(self) -> tuple[str, ...]:
         """Names of the joints whose torque is at a limit."""
-        return _named(self.joint_names, self.limit_active)
+        flags = self.limit_active.tolist()  # Python ints: cheaper to test than NumPy scalars
+        if not any(flags):
+            return ()
+        return tuple(n for n, a in zip(self.joint_names, flags, strict=True) if a)
 
     @property
     def active_joint_limits(self) -> tuple[str, ...]:
         """Names of the joints whose acceleration is at a joint-limit bound (position or velocity)."""
-        return _named(self.joint_limit_names, self.joint_limit_active)
+        names, flags = self.joint_limit_names, self.joint_limit_active.tolist()
+        if len(flags) == len(names) and not any(flags):  # the usual case
+            return ()
+        return tuple(n for n, a in zip(names, flags, strict=True) if a)
 
     @property
     def max_slack(self) -> float:

@@ -452,3 +452,14 @@ def test_augmented_cost(m, n):
     S = np.zeros((n, n))
     _augmented_cost(S, np.zeros(n), A, b, 0.3)
     np.testing.assert_array_equal(S, S.T)  # exactly symmetric
+
+
+def test_active_names_with_a_name_missing(solution: Solution):
+    """As before the change: no torque at a limit needs no names; the joint-limit names must match."""
+    zeros = np.zeros(2, np.int8)
+    sol = dataclasses.replace(solution, joint_names=("a",), limit_active=zeros)
+    assert sol.active_limits == ()
+    with pytest.raises(ValueError):
+        dataclasses.replace(sol, limit_active=np.array([0, 1], np.int8)).active_limits
+    with pytest.raises(ValueError):
+        dataclasses.replace(solution, joint_limit_names=("a",), joint_limit_active=zeros).active_joint_limits

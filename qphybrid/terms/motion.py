@@ -63,7 +63,10 @@ class ConstraintConsistency(Term):
         return Shape(eq=qp.nc)
 
     def fill(self, w: Writer, ctx: StepContext, command: Command) -> None:
-        _consistency_rhs(ctx.drift, ctx.J, ctx.v, ctx.phi, self.kd, self.kp, w.b)  # the rows' b, in place
+        if self.kd or self.kp:  # the rows' b, in place
+            _consistency_rhs(ctx.drift, ctx.J, ctx.v, ctx.phi, self.kd, self.kp, w.b)
+        else:
+            np.negative(ctx.drift, out=w.b)
         w.eq_qdd(ctx.J, w.b)
 
 
