@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any, cast
 import numpy as np
 from numpy.typing import NDArray
 
+from formulations.jit import kernel
 from qphybrid.elimination import Elimination
 from qphybrid.problem import Problem
 from qphybrid.terms.base import Shape, Term
@@ -31,6 +32,14 @@ Array = NDArray[np.float64]
 IntArray = NDArray[np.intp]
 
 __all__ = ["Layout", "Writer"]
+
+
+@kernel
+def _shifted_sides(lo: Array, hi: Array, shift: Array, hl: Array, h: Array) -> None:
+    """``hl = lo + shift``, ``h = hi + shift`` (compiled): the sides of hard rows (:meth:`Writer._bounds`)."""
+    for i in range(shift.shape[0]):
+        hl[i] = lo[i] + shift[i]
+        h[i] = hi[i] + shift[i]
 
 
 class Writer:
@@ -99,6 +108,14 @@ class Writer:
         with their slack: ``g^T z - s <= hi + shift`` and ``-g^T z - s <= -(lo + shift)``.
         """
         if not self.soft:
+            if (
+                isinstance(lo, np.ndarray)
+                and isinstance(hi, np.ndarray)
+                and isinstance(shift, np.ndarray)
+                and lo.shape == hi.shape == shift.shape == self.h.shape
+            ):
+                _shifted_sides(lo, hi, shift, self.hl, self.h)  # e.g. the torque box: one pass
+                return
             if hi is None:
                 self.h[:] = np.inf
             else:

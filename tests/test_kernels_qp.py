@@ -17,6 +17,7 @@ import pytest
 from formulations.arms import planar_two_link
 from formulations.assembly import Arm, Assembly, Grasp
 from formulations.limits import JointLimits
+from qphybrid.assembler import _shifted_sides
 from qphybrid.command import Command, Solution
 from qphybrid.elimination import _decode, _object_maps, _qdd_rows_reduced, _tau_rows
 from qphybrid.qp import HybridQP, JointAccelerationTask, ObjectAccelerationTask, _torque_limit_active, posture_task
@@ -463,3 +464,42 @@ def test_active_names_with_a_name_missing(solution: Solution):
         dataclasses.replace(sol, limit_active=np.array([0, 1], np.int8)).active_limits
     with pytest.raises(ValueError):
         dataclasses.replace(solution, joint_limit_names=("a",), joint_limit_active=zeros).active_joint_limits
+
+
+# --------------------------------------------------------------------------- the writer
+
+
+def test_shifted_sides():
+    lo, hi, shift = -RNG.random(5), RNG.random(5), RNG.standard_normal(5)
+    hl, h = np.full(5, np.nan), np.full(5, np.nan)
+    _shifted_sides(lo, hi, shift, hl, h)
+    np.testing.assert_array_equal(hl, lo + shift)
+    np.testing.assert_array_equal(h, hi + shift)
+
+
+@pytest.mark.parametrize("elimination", ["reduced", "torques"])
+@pytest.mark.parametrize("name", ["weld", "point", "wall", "free arm"])
+def test_torque_box_rows_on_real_dynamics(name, elimination):
+    """The hard torque box ``tau_lo <= M_a qdd + h_a - J_a^T lam <= tau_hi`` as the layout holds it."""
+    asm, q = scene(name)
+    v = asm.project_velocity(q, 0.3 * RNG.standard_normal(asm.nv))
+    qp = HybridQP(asm, elimination=elimination)
+    task = JointAccelerationTask(np.zeros(qp.na), weight=1.0)
+    qp.solve(q, v, Command(tasks=(task,)))
+    lay = qp._last
+    k = next(i for i, t in enumerate(lay.terms) if t.name == "torque_limits")
+    w = lay.writers[k]
+    el, ctx = qp.elim, qp.context
+    T = np.zeros((el.na, el.nz))
+    if el.reduced:  # qdd = [z_a; K lam + k0]
+        Minv_u = np.linalg.inv(ctx.M[el.na :, el.na :])
+        T[:, : el.na] = ctx.M[: el.na, : el.na]
+        T[:, el.lam] = -ctx.J[:, : el.na].T
+        t0 = ctx.h[: el.na] - ctx.M[: el.na, el.na :] @ (Minv_u @ ctx.h[el.na :])
+    else:
+        T[:, : el.nv] = ctx.M[: el.na]
+        T[:, el.lam] = -ctx.J[:, : el.na].T
+        t0 = ctx.h[: el.na]
+    close(w.Gz, T)
+    close(w.hl, qp.tau_lo - t0, scale=1.0 + np.abs(qp.tau_lo).max())
+    close(w.h, qp.tau_hi - t0, scale=1.0 + np.abs(qp.tau_hi).max())
