@@ -30,7 +30,7 @@ import pinocchio as pin
 from numpy.typing import NDArray
 
 from formulations.assembly import Assembly
-from formulations.errors import UnknownNameError
+from formulations.errors import ShapeError, UnknownNameError
 from formulations.jit import kernel
 from qphybrid.context import StepContext
 
@@ -244,7 +244,15 @@ class Elimination:
         if not self.reduced:
             A[:, : self.nv] = L
             return
+        self._check_rows(L, self.nv, A, b)
         _qdd_rows_reduced(L, self.K, self.k0, A, b, self.lam.start, object_only)
+
+    def _check_rows(self, L: Array | None, width: int, A: Array, b: Array) -> None:
+        """The kernels do not check their bounds: a term's rows must fit (as NumPy's products would insist)."""
+        k = A.shape[0] if L is None else L.shape[0]
+        if (L is not None and L.shape[1] != width) or A.shape[0] != k or A.shape[1] < self.nz or b.shape != (k,):
+            shape = None if L is None else L.shape
+            raise ShapeError(f"rows L {shape} do not fit A {A.shape}, b {b.shape} (L needs {width} columns)")
 
     def qdd_columns(self, cols: NDArray[np.intp]) -> NDArray[np.intp] | None:
         """The columns of ``z`` that hold ``qdd[cols]`` one to one, or ``None`` when they are not all there."""
@@ -260,6 +268,9 @@ class Elimination:
             else:
                 A[:, self.tau] = L
             return
+        self._check_rows(L, self.na, A, b)
+        if L is None and A.shape[0] != self.na:
+            raise ShapeError(f"the identity rows on tau need {self.na} rows, A has {A.shape[0]}")
         _tau_rows(_NO_L if L is None else L, L is None, self.M_a, self.J_aT, self.h_a, A, b, self.lam.start)
 
     def tau_map(self) -> tuple[Array, Array]:

@@ -16,6 +16,7 @@ import pytest
 
 from formulations.arms import planar_two_link
 from formulations.assembly import Arm, Assembly, Grasp
+from formulations.errors import ShapeError
 from formulations.limits import JointLimits
 from qphybrid.assembler import _shifted_sides
 from qphybrid.command import Command, Solution
@@ -503,3 +504,32 @@ def test_torque_box_rows_on_real_dynamics(name, elimination):
     close(w.Gz, T)
     close(w.hl, qp.tau_lo - t0, scale=1.0 + np.abs(qp.tau_lo).max())
     close(w.h, qp.tau_hi - t0, scale=1.0 + np.abs(qp.tau_hi).max())
+
+
+# --------------------------------------------------------------------------- the checks in front of the kernels
+
+
+def test_rows_that_do_not_fit_raise():
+    asm, q = scene("weld")
+    qp = HybridQP(asm)
+    qp.evaluate(q, np.zeros(asm.nv))
+    el = qp.elim
+    with pytest.raises(ShapeError):
+        el.qdd_rows(np.ones((2, el.nv - 1)), np.zeros((2, el.nz)), np.zeros(2))
+    with pytest.raises(ShapeError):
+        el.qdd_rows(np.ones((2, el.nv)), np.zeros((3, el.nz)), np.zeros(3))
+    with pytest.raises(ShapeError):
+        el.tau_rows(np.ones((2, el.na + 1)), np.zeros((2, el.nz)), np.zeros(2))
+    with pytest.raises(ShapeError):
+        el.tau_rows(None, np.zeros((el.na - 1, el.nz)), np.zeros(el.na - 1))
+
+
+def test_joint_limit_states_that_do_not_fit_raise():
+    jl = JointLimitBounds(limits(4))  # q has one more entry than v (q_index = v_index + 1)
+    with pytest.raises(ShapeError):
+        jl.bounds(np.zeros(4), np.zeros(4))
+    lo, hi = jl.bounds(np.zeros(5), np.zeros(4))
+    assert lo.shape == hi.shape == (4,)
+    with pytest.raises(ValueError):  # NumPy's error, as before the kernel
+        jl.active(np.zeros(2))
+    np.testing.assert_array_equal(jl.active([0.0] * 4), jl.active(np.zeros(4)))

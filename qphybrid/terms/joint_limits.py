@@ -242,6 +242,9 @@ class JointLimitBounds(Term):
         self._C = np.ascontiguousarray(np.vstack([C0, self._Cv, self._Cx]))
         self._vx = np.ascontiguousarray(self.v_index, dtype=np.intp)
         self._qxi = np.ascontiguousarray(self._qx, dtype=np.intp)
+        # the sizes q and v need for the kernel's gathers (it does not check its bounds)
+        self._nq_need = int(self._qxi.max()) + 1 if keep.size else 0
+        self._nv_need = int(self._vx.max()) + 1 if keep.size else 0
         self._out = np.empty((4, keep.size))
         self._out[0], self._out[1] = -np.inf, np.inf
         self._out[2], self._out[3] = -np.inf, np.inf
@@ -277,6 +280,11 @@ class JointLimitBounds(Term):
         """
         # open sides get finite stand-ins (never active), for the thresholds of fill()
         q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
+        if q.ndim != 1 or v.ndim != 1 or q.shape[0] < self._nq_need or v.shape[0] < self._nv_need:
+            raise ShapeError(
+                f"joint limits need q of at least {self._nq_need} and v of at least {self._nv_need} entries, "
+                f"got shapes {q.shape}, {v.shape}"
+            )
         _bounds(self._C, q, v, self._qxi, self._vx, self._open, self._out, -1.0)
         return self.lo, self.hi
 
@@ -291,7 +299,10 @@ class JointLimitBounds(Term):
         Within ``tol (1 + |bound|)`` of the bound (default: the QP's ``active_tol``).
         """
         if tol is None:
-            return _active(qdd, self._vx, self._lo_t, self._hi_t)
+            if isinstance(qdd, np.ndarray) and qdd.ndim == 1 and qdd.shape[0] >= self._nv_need:
+                return _active(qdd, self._vx, self._lo_t, self._hi_t)
+            a = qdd[self._vs]  # anything else as NumPy takes it (or its indexing error)
+            return np.subtract(a >= self._hi_t, a <= self._lo_t, dtype=np.int8)
         a = qdd[self._vs]
         up = a >= self.hi - tol * (1.0 + np.abs(self.hi))
         return np.subtract(up, a <= self.lo + tol * (1.0 + np.abs(self.lo)), dtype=np.int8)
