@@ -101,13 +101,13 @@ def test_targets_are_the_seed_formulas(n, m):
 def test_basis_coordinates_are_the_least_squares_solution(rows, cols):
     rng = np.random.default_rng(rows)
     S, F = rng.normal(size=(rows, cols)), rng.normal(size=rows)
-    x, ok = _basis_coordinates(S, F)
-    assert ok
-    np.testing.assert_allclose(x, np.linalg.lstsq(S, F, rcond=None)[0], rtol=1e-10, atol=1e-12)
+    out = np.full(cols + 2, 7.0)  # room for what follows f_cl (lambda), left alone
+    assert _basis_coordinates(S, F, out)
+    np.testing.assert_allclose(out[:cols], np.linalg.lstsq(S, F, rcond=None)[0], rtol=1e-10, atol=1e-12)
+    np.testing.assert_array_equal(out[cols:], 7.0)
 
 
 def test_basis_coordinates_refuse_a_rank_deficient_basis():
     S = np.zeros((6, 2))
     S[:, 0] = S[:, 1] = np.arange(6.0)  # two equal columns: S^T S is singular
-    _, ok = _basis_coordinates(S, np.ones(6))
-    assert not ok
+    assert not _basis_coordinates(S, np.ones(6), np.zeros(2))

@@ -268,6 +268,13 @@ class CooperativeAccelerationLaw(Law):
         self.lambda_d, self.f_cl_d, self.F_int_d = cooperative_forces(
             who, self.m, self.m_c, self.geometry.n_rows, lambda_d, f_cl_d, F_int_d
         )
+        # [f_cl,d; lambda_d] once when both are constants (read-only)
+        self._F_cl_d: Vector | None = None
+        if self.f_cl_d is not None and self.f_cl_d.constant is not None:
+            lam_d = self.lambda_d.constant if self.lambda_d is not None else np.zeros(0)
+            if lam_d is not None:
+                self._F_cl_d = np.concatenate((self.f_cl_d.constant, lam_d))
+                self._F_cl_d.flags.writeable = False
         e0 = np.zeros(self.l) if e_F0 is None else as_vector(e_F0, self.l, "e_F0")
         self.targets = ForceMotionTargets(who, self.n_t, self.l, k_p=k_p, k_v=k_v, k_f=k_f, e0=e0)
         self.k_p, self.k_v, self.k_f = self.targets.k_p, self.targets.k_v, self.targets.k_f
@@ -293,17 +300,19 @@ class CooperativeAccelerationLaw(Law):
         )
         geo = self.geometry
         S = internal_force_basis(r, geo.kinds, geo.planar, geo.S_ref)
-        if self.F_int_d is not None:
-            terms = cast(Any, _GraspTerms(grasp_matrix(r, geo.kinds), S))  # .Q_s and .S are what it reads
-            f_cl_d = internal_force_coordinates(terms, self.F_int_d(t))
-        else:
-            assert self.f_cl_d is not None
-            f_cl_d = self.f_cl_d(t)
-        F_cl_d = np.concatenate((f_cl_d, self.lambda_d(t))) if self.lambda_d is not None else f_cl_d
-        f_cl, ok = _basis_coordinates(S, Fs)  # (S^T S)^-1 S^T F_s, S of full column rank
-        if not ok:  # not numerically positive definite: LU (LinAlgError if singular)
-            f_cl = spd_solve(S.T @ S, S.T @ Fs)
-        F_cl = np.concatenate((f_cl, lam)) if self.m else f_cl
+        F_cl_d = self._F_cl_d
+        if F_cl_d is None:
+            if self.F_int_d is not None:
+                terms = cast(Any, _GraspTerms(grasp_matrix(r, geo.kinds), S))  # .Q_s and .S are what it reads
+                f_cl_d = internal_force_coordinates(terms, self.F_int_d(t))
+            else:
+                assert self.f_cl_d is not None
+                f_cl_d = self.f_cl_d(t)
+            F_cl_d = np.concatenate((f_cl_d, self.lambda_d(t))) if self.lambda_d is not None else f_cl_d
+        F_cl = np.empty(self.l)  # [f_cl; lambda] (eq 33)
+        F_cl[self.m_c :] = lam
+        if not _basis_coordinates(S, Fs, F_cl):  # f_cl = (S^T S)^-1 S^T F_s, S of full column rank
+            F_cl[: self.m_c] = spd_solve(S.T @ S, S.T @ Fs)  # not numerically positive definite: LU
         tg = self.targets(t, err, F_cl, F_cl_d)
         rec = _signals(t, err, F_cl, tg, S @ tg.force_star[: self.m_c], None)
         _check_finite(rec, type(self).__name__)
@@ -386,14 +395,13 @@ class CooperativeAccelerationLaw(Law):
 
 
 @kernel
-def _basis_coordinates(S: Matrix, F: Vector) -> tuple[Vector, bool]:
-    """``((S^T S)^-1 S^T F, ok)``: the coordinates of ``F``'s part in the range of ``S`` (compiled).
-
-    Normal equations by Cholesky; ``ok`` is False when ``S^T S`` is not numerically positive definite.
+def _basis_coordinates(S: Matrix, F: Vector, out: Vector) -> bool:
+    """``(S^T S)^-1 S^T F`` into ``out[:k]`` (``k`` columns of ``S``): the coordinates of ``F``'s part in the range
+    of ``S`` (compiled).  Normal equations by Cholesky; False when ``S^T S`` is not numerically positive definite.
     """
     n, k = S.shape
     A = np.zeros((k, k))
-    x = np.zeros(k)
+    x = out[:k]
     for i in range(k):
         for j in range(i + 1):
             acc = 0.0
@@ -409,7 +417,7 @@ def _basis_coordinates(S: Matrix, F: Vector) -> tuple[Vector, bool]:
         for c in range(j):
             d -= A[j, c] * A[j, c]
         if not d > 0.0:
-            return x, False
+            return False
         d = np.sqrt(d)
         A[j, j] = d
         for i in range(j + 1, k):
@@ -427,7 +435,7 @@ def _basis_coordinates(S: Matrix, F: Vector) -> tuple[Vector, bool]:
         for c in range(i + 1, k):
             acc -= A[c, i] * x[c]
         x[i] = acc / A[i, i]
-    return x, True
+    return True
 
 
 def _tangent_task(frame: str, surface: Any, layout: TaskLayout, target: Vector) -> SurfaceTangentTask:
