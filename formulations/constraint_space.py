@@ -33,6 +33,7 @@ Choices made here, where the seed leaves room:
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -42,6 +43,7 @@ from numpy.typing import ArrayLike, NDArray
 from formulations._checks import as_vector
 from formulations.assembly import Assembly
 from formulations.errors import ParameterError, SingularJacobianError
+from formulations.jit import kernel
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _TASK_ROWS = {2: np.array([0, 1]), 3: np.array([0, 1, 5]), 6: np.arange(6)}
@@ -62,6 +64,157 @@ def checked_inverse(J: NDArray[np.float64], name: str, q: NDArray[np.float64]) -
     if not np.isfinite(cond) or cond > _COND_MAX:
         raise SingularJacobianError(f"{name} is singular at q={q.tolist()} (condition number {cond:.3e})")
     return J_inv
+
+
+@kernel
+def _inverse(A: NDArray[np.float64]) -> tuple[NDArray[np.float64], float]:
+    """``(A^-1, |A|_inf |A^-1|_inf)`` by Gauss-Jordan elimination with partial pivoting (compiled).
+
+    The inf-norm condition number of :func:`checked_inverse`; an exactly singular ``A`` gives
+    ``inf``, a non-finite one ``nan`` or ``inf`` (and ``A^-1`` is then meaningless).
+    """
+    n = A.shape[0]
+    W = A.copy()
+    X = np.eye(n)
+    norm_a = 0.0
+    for i in range(n):
+        row = 0.0
+        for j in range(n):
+            row += abs(A[i, j])
+        norm_a = max(norm_a, row)
+    for c in range(n):
+        p = c  # partial pivoting: the largest entry of column c at or below the diagonal
+        for i in range(c + 1, n):
+            if abs(W[i, c]) > abs(W[p, c]):
+                p = i
+        if W[p, c] == 0.0:
+            return X, np.inf
+        for j in range(n):
+            W[c, j], W[p, j] = W[p, j], W[c, j]
+            X[c, j], X[p, j] = X[p, j], X[c, j]
+        d = W[c, c]
+        for j in range(n):
+            W[c, j] /= d
+            X[c, j] /= d
+        for i in range(n):
+            f = W[i, c]
+            if i != c and f != 0.0:
+                for j in range(n):
+                    W[i, j] -= f * W[c, j]
+                    X[i, j] -= f * X[c, j]
+    norm_x = 0.0
+    for i in range(n):
+        row = 0.0
+        for j in range(n):
+            row += abs(X[i, j])
+        norm_x = max(norm_x, row)
+    return X, norm_a * norm_x
+
+
+@kernel
+def _product(A: NDArray[np.float64], B: NDArray[np.float64], transpose_a: bool) -> NDArray[np.float64]:
+    """``A B``, or ``A^T B`` with ``transpose_a`` (square ``A``), as loops (compiled)."""
+    n = A.shape[1] if transpose_a else A.shape[0]
+    out = np.zeros((n, B.shape[1]))
+    for i in range(n):
+        for c in range(B.shape[0]):
+            a = A[c, i] if transpose_a else A[i, c]
+            for j in range(B.shape[1]):
+                out[i, j] += a * B[c, j]
+    return out
+
+
+@kernel
+def _transform(
+    J6: NDArray[np.float64],
+    J6_dot: NDArray[np.float64],
+    rows: NDArray[np.intp],
+    normal: NDArray[np.float64],
+    gradient: NDArray[np.float64],
+    hessian: NDArray[np.float64],
+    value: float,
+    Jt: NDArray[np.float64],
+    Jt_dot: NDArray[np.float64],
+    pdot: NDArray[np.float64],
+    M: NDArray[np.float64],
+    C: NDArray[np.float64],
+    G: NDArray[np.float64],
+    v: NDArray[np.float64],
+) -> tuple[
+    NDArray[np.float64],
+    NDArray[np.float64],
+    NDArray[np.float64],
+    NDArray[np.float64],
+    NDArray[np.float64],
+    NDArray[np.float64],
+    float,
+    float,
+]:
+    """Part II eqs 22-25 from the frame's Jacobians and the surface terms (compiled).
+
+    ``J6, J6_dot`` the frame's world-aligned Jacobian and its rate (6 x n), ``rows`` the task
+    rows, ``M`` Pinocchio's ``crba`` (upper triangle), ``C, G`` its Coriolis matrix and gravity.
+    ``J_phi`` has the row ``-n^T`` (penetration), the tangent rows ``J_t`` (one for planar tasks,
+    first two columns) and the identity on the angular rows; its rate has ``-n'^T`` with
+    ``n' = (H p' - n (n^T H p')) / |grad phi|`` and ``J_t'``.  Returns ``J_w = J_phi J``,
+    ``J_w' = J_phi' J + J_phi J'``, ``M_w = J_w^-T M J_w^-1`` (symmetrized),
+    ``C_w = J_w^-T (C - M J_w^-1 J_w') J_w^-1``, ``G_w = J_w^-T G``, ``xd_w = J_w qd``,
+    ``x_f = -phi / |grad phi|`` and the inf-norm condition number of ``J_w``.
+    """
+    n = rows.shape[0]
+    k = 3 if n == 6 else 2  # position columns of the task
+    ntan = k - 1  # tangent rows: 2 spatial, 1 planar
+    g = 0.0
+    for i in range(3):
+        g += gradient[i] * gradient[i]
+    g = np.sqrt(g)
+    Hp = np.zeros(3)
+    for i in range(3):
+        for j in range(3):
+            Hp[i] += hessian[i, j] * pdot[j]
+    nHp = 0.0
+    for i in range(3):
+        nHp += normal[i] * Hp[i]
+    J_phi = np.zeros((n, n))
+    J_phi_dot = np.zeros((n, n))
+    for j in range(k):
+        J_phi[0, j] = -normal[j]
+        J_phi_dot[0, j] = -(Hp[j] - normal[j] * nHp) / g
+        for r in range(ntan):
+            J_phi[1 + r, j] = Jt[r, j]
+            J_phi_dot[1 + r, j] = Jt_dot[r, j]
+    for r in range(k, n):
+        J_phi[r, r] = 1.0  # angular rows
+    J_w = np.zeros((n, n))
+    J_w_dot = np.zeros((n, n))
+    for i in range(n):
+        for c in range(n):
+            a = J_phi[i, c]
+            b = J_phi_dot[i, c]
+            for j in range(n):
+                J_w[i, j] += a * J6[rows[c], j]
+                J_w_dot[i, j] += b * J6[rows[c], j] + a * J6_dot[rows[c], j]
+    J_inv, cond = _inverse(J_w)
+    Ms = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            Ms[i, j] = M[i, j] if i <= j else M[j, i]
+    MJi = _product(Ms, J_inv, False)  # M J_w^-1
+    D = C - _product(MJi, J_w_dot, False)  # C - M J_w^-1 J_w'
+    M_w = _product(J_inv, MJi, True)
+    C_w = _product(J_inv, _product(D, J_inv, False), True)
+    for i in range(n):
+        for j in range(i + 1, n):
+            s = 0.5 * (M_w[i, j] + M_w[j, i])
+            M_w[i, j] = s
+            M_w[j, i] = s
+    G_w = np.zeros(n)
+    xd_w = np.zeros(n)
+    for i in range(n):
+        for j in range(n):
+            G_w[i] += J_inv[j, i] * G[j]
+            xd_w[i] += J_w[i, j] * v[j]
+    return J_w, J_w_dot, M_w, C_w, G_w, xd_w, -value / g, cond
 
 
 class ConstraintSpaceTerms(NamedTuple):
@@ -124,59 +277,57 @@ class SingleArmConstraintSpace:
         self.E_f = np.eye(n)[:, :1]
         self.E_t = np.eye(n)[:, 1:]
 
-    def _phi_rows(self, p: NDArray[np.float64], pdot: NDArray[np.float64]) -> tuple[NDArray, NDArray, float, NDArray]:
-        """J_phi (n x n) and its rate, the penetration x_f and tangent coordinates x_t."""
-        sp = self.surface.evaluate(p, pdot)
-        assert sp.tangent is not None and sp.tangent_jacobian is not None  # has_tangent checked in __init__
-        g = float(np.linalg.norm(sp.gradient))
-        n_dot = (sp.hessian @ pdot - sp.normal * (sp.normal @ sp.hessian @ pdot)) / g
-        Jt, Jt_dot = sp.tangent_jacobian, self.surface.tangent_jacobian_rate(p, pdot)
-        n = self.n
-        J_phi, J_phi_dot = np.zeros((n, n)), np.zeros((n, n))
-        if n == 6:
-            J_phi[0, :3], J_phi_dot[0, :3] = -sp.normal, -n_dot
-            J_phi[1:3, :3], J_phi_dot[1:3, :3] = Jt, Jt_dot
-            J_phi[3:, 3:] = np.eye(3)
-            x_t = sp.tangent
-        else:
-            J_phi[0, :2], J_phi_dot[0, :2] = -sp.normal[:2], -n_dot[:2]
-            J_phi[1, :2], J_phi_dot[1, :2] = Jt[0, :2], Jt_dot[0, :2]
-            if n == 3:
-                J_phi[2, 2] = 1.0
-            x_t = sp.tangent[:1]
-        return J_phi, J_phi_dot, -sp.value / g, x_t
+    def terms(self, data: pin.Data, q: ArrayLike, v: ArrayLike, *, checked: bool = False) -> ConstraintSpaceTerms:
+        """All of Part II eqs 22-27 at ``(q, qd)``; raises :class:`SingularJacobianError` near singularities.
 
-    def terms(self, data: pin.Data, q: ArrayLike, v: ArrayLike) -> ConstraintSpaceTerms:
-        """All of Part II eqs 22-27 at ``(q, qd)``; raises :class:`SingularJacobianError` near singularities."""
+        ``checked=True`` says that ``q`` and ``v`` are already finite float vectors of the model's sizes
+        (a law that validated its state), and skips their validation.
+        """
         model = self.assembly.model
-        q = as_vector(q, model.nq, "q")
-        v = as_vector(v, model.nv, "v")
+        if not checked:
+            q = as_vector(q, model.nq, "q")
+            v = as_vector(v, model.nv, "v")
         pin.computeJointJacobiansTimeVariation(model, data, q, v)
         pin.forwardKinematics(model, data, q, v)
         pin.updateFramePlacements(model, data)
-        J = pin.getFrameJacobian(model, data, self.frame, LWA)[self.rows]
-        J_dot = pin.getFrameJacobianTimeVariation(model, data, self.frame, LWA)[self.rows]
+        J = pin.getFrameJacobian(model, data, self.frame, LWA)
+        J_dot = pin.getFrameJacobianTimeVariation(model, data, self.frame, LWA)
         p = data.oMf[self.frame].translation.copy()
         pdot = pin.getFrameVelocity(model, data, self.frame, LWA).linear.copy()
-        J_phi, J_phi_dot, x_f, x_t = self._phi_rows(p, pdot)
-        J_w = J_phi @ J
-        J_w_dot = J_phi_dot @ J + J_phi @ J_dot
-        J_inv = checked_inverse(J_w, "J_w", q)
-        M = pin.crba(model, data, q)
-        M = np.triu(M) + np.triu(M, 1).T
+        sp = self.surface.evaluate(p, pdot)
+        assert sp.tangent is not None and sp.tangent_jacobian is not None  # has_tangent checked in __init__
+        Jt_dot = self.surface.tangent_jacobian_rate(p, pdot)
+        M = pin.crba(model, data, q)  # upper triangle
         C = pin.computeCoriolisMatrix(model, data, q, v)
         G = pin.computeGeneralizedGravity(model, data, q)
-        M_w = J_inv.T @ M @ J_inv
-        C_w = J_inv.T @ (C - M @ J_inv @ J_w_dot) @ J_inv
+        J_w, J_w_dot, M_w, C_w, G_w, xd_w, x_f, cond = _transform(
+            J,
+            J_dot,
+            self.rows,
+            sp.normal,
+            sp.gradient,
+            sp.hessian,
+            sp.value,
+            sp.tangent_jacobian,
+            Jt_dot,
+            pdot,
+            M,
+            C,
+            G,
+            v,
+        )
+        if not math.isfinite(cond) or cond > _COND_MAX:
+            raise SingularJacobianError(f"J_w is singular at q={q.tolist()} (condition number {cond:.3e})")
+        x_t = sp.tangent if self.n == 6 else sp.tangent[:1]
         return ConstraintSpaceTerms(
             J_w=J_w,
             J_w_dot=J_w_dot,
-            M_w=0.5 * (M_w + M_w.T),
+            M_w=M_w,
             C_w=C_w,
-            G_w=J_inv.T @ G,
+            G_w=G_w,
             E_f=self.E_f,
             E_t=self.E_t,
-            x_f=float(x_f),
+            x_f=x_f,
             x_t=np.asarray(x_t, dtype=float),
-            xd_w=J_w @ v,
+            xd_w=xd_w,
         )

@@ -46,10 +46,10 @@ Every term is linear in ``I_k`` alone, so with ``u_k = J_k qd_r`` and
 Expressed in the joint frame (where the parameters live) the bracket is
 ``L(w) + 1/2 (v x* L(u) + u x* L(v))`` applied to ``theta_k``, with ``L(x)``
 the 6 x 10 matrix of ``theta -> I(theta) x``.  :class:`SlotineLiRegressor`
-evaluates this for all bodies at once with batched numpy: one Pinocchio call
-(``computeCoriolisMatrix``, for ``J``, ``J'`` and the placements, exactly the
-quantities Pinocchio's own ``C`` is made of) plus about 25 small array
-operations; there is no per-parameter loop and no second model.  The result
+evaluates this body by body in one compiled kernel (:func:`formulations.jit.kernel`):
+one Pinocchio call (``computeCoriolisMatrix``, for ``J``, ``J'`` and the placements,
+exactly the quantities Pinocchio's own ``C`` is made of), the placements' action
+matrices, and loops; there is no per-parameter loop and no second model.  The result
 equals Pinocchio's ``M qdd_r + C qd_r + G`` to round-off (about 1e-14) for any
 joint type, free-flyers included (mimic joints excepted: ``computeCoriolisMatrix``
 rejects them).  Caveat, inherited from Pinocchio: for a joint whose motion
@@ -57,9 +57,10 @@ subspace depends on ``q`` (``JointModelSphericalZYX``), ``computeCoriolisMatrix`
 omits the joint's bias acceleration, so there ``C qd + G != nonLinearEffects``
 and ``Y(q, qd, qd, qdd) theta != rnea``; use the quaternion ``JointModelSpherical``
 or the free-flyer for exact Slotine-Li passivity.  The cost is ``O(nb * nv)`` per call
-(``nb`` bodies), dominated by numpy call overhead: on the development machine
-about 55 us for ``spatial_arm(7)`` and 85 us for two 7-DoF arms plus a
-free-flying box (``computeJointTorqueRegressor`` alone takes 3 us and 7 us;
+(``nb`` bodies); most of a call is reading the ``nb`` placements from Pinocchio
+(about 2 us each) and validating the inputs (``checked=True`` skips it)
+(``computeJointTorqueRegressor`` alone takes 3 us and 7 us for ``spatial_arm(7)``
+and two 7-DoF arms plus a free-flying box;
 the column-by-column construction by linearity, one model per parameter,
 takes 2.8 ms and 11 ms).  :func:`slotine_li_regressor` adds the model copy
 (about 3x the call): build one :class:`SlotineLiRegressor` per control loop.
@@ -83,63 +84,148 @@ from numpy.typing import ArrayLike, NDArray
 
 from formulations._checks import as_vector, positive
 from formulations.errors import NotSPDError, ParameterError, UnknownNameError
+from formulations.jit import kernel
 
 N_BODY_PARAMETERS = 10
 PARAMETER_NAMES = ("m", "mc_x", "mc_y", "mc_z", "I_xx", "I_xy", "I_yy", "I_xz", "I_yz", "I_zz")
 
 
 # --------------------------------------------------------------------------------------------------
-# Batched spatial algebra (index scatter tables, built once)
+# Compiled spatial algebra (the per-call path)
 # --------------------------------------------------------------------------------------------------
 
 
-def _skew_entries(row: int, col: int, src: int, sign: float) -> list[tuple[int, int, int, float]]:
-    """Entries (row, col, source component, sign) of ``sign * skew(x[src:src+3])`` placed at (row, col)."""
-    return [
-        (row + 0, col + 1, src + 2, -sign),
-        (row + 0, col + 2, src + 1, sign),
-        (row + 1, col + 0, src + 2, sign),
-        (row + 1, col + 2, src + 0, -sign),
-        (row + 2, col + 0, src + 1, -sign),
-        (row + 2, col + 1, src + 0, sign),
-    ]
+@kernel
+def _force_cross(x: NDArray[np.float64], out: NDArray[np.float64]) -> None:
+    """``out = x x*``, the force cross product ``[[skew(w), 0], [skew(lin), skew(w)]]`` of ``x = [lin; w]``."""
+    out[:, :] = 0.0
+    for b in range(2):  # skew(w) on both diagonal blocks
+        o = 3 * b
+        out[o + 0, o + 1] = -x[5]
+        out[o + 0, o + 2] = x[4]
+        out[o + 1, o + 0] = x[5]
+        out[o + 1, o + 2] = -x[3]
+        out[o + 2, o + 0] = -x[4]
+        out[o + 2, o + 1] = x[3]
+    out[3, 1] = -x[2]
+    out[3, 2] = x[1]
+    out[4, 0] = x[2]
+    out[4, 2] = -x[0]
+    out[5, 0] = -x[1]
+    out[5, 1] = x[0]
 
 
-def _table(entries: list[tuple[int, int, int, float]]) -> tuple[NDArray[np.intp], ...]:
-    rows, cols, srcs, signs = zip(*entries, strict=True)
-    return (
-        np.asarray(rows, dtype=np.intp),
-        np.asarray(cols, dtype=np.intp),
-        np.asarray(srcs, dtype=np.intp),
-        np.asarray(signs, dtype=float),
-    )
+@kernel
+def _inertia_map(x: NDArray[np.float64], out: NDArray[np.float64]) -> None:
+    """``out = L(x)``, the 6 x 10 matrix with ``L(x) theta = I(theta) x``.
+
+    ``f_lin = m x_lin - (m c) x x_ang``, ``f_ang = (m c) x x_lin + I_O x_ang``, with ``theta =
+    [m, mc_x, mc_y, mc_z, I_xx, I_xy, I_yy, I_xz, I_yz, I_zz]``.
+    """
+    out[:, :] = 0.0
+    for i in range(3):
+        out[i, 0] = x[i]
+    # -(mc) x ang = skew(ang) mc (rows 0-2, columns 1-3)
+    out[0, 2] = -x[5]
+    out[0, 3] = x[4]
+    out[1, 1] = x[5]
+    out[1, 3] = -x[3]
+    out[2, 1] = -x[4]
+    out[2, 2] = x[3]
+    # (mc) x lin = -skew(lin) mc (rows 3-5, columns 1-3)
+    out[3, 2] = x[2]
+    out[3, 3] = -x[1]
+    out[4, 1] = -x[2]
+    out[4, 3] = x[0]
+    out[5, 1] = x[1]
+    out[5, 2] = -x[0]
+    # I_O ang, I_O stored as [xx, xy, yy, xz, yz, zz] in columns 4..9
+    out[3, 4], out[3, 5], out[3, 7] = x[3], x[4], x[5]
+    out[4, 5], out[4, 6], out[4, 8] = x[3], x[4], x[5]
+    out[5, 7], out[5, 8], out[5, 9] = x[3], x[4], x[5]
 
 
-# L(x): the 6 x 10 matrix with L(x) theta = I(theta) x, x = [lin; ang] (Pinocchio's Inertia * Motion):
-#   f_lin = m x_lin - (m c) x x_ang,   f_ang = (m c) x x_lin + I_O x_ang.
-_L_TABLE = _table(
-    [
-        (0, 0, 0, 1.0),
-        (1, 0, 1, 1.0),
-        (2, 0, 2, 1.0),
-        *_skew_entries(0, 1, 3, 1.0),  # -(mc) x ang = skew(ang) mc
-        *_skew_entries(3, 1, 0, -1.0),  # (mc) x lin = -skew(lin) mc
-        # I_O ang with I_O stored as [xx, xy, yy, xz, yz, zz] in columns 4..9
-        *[(3, 4, 3, 1.0), (3, 5, 4, 1.0), (3, 7, 5, 1.0)],
-        *[(4, 5, 3, 1.0), (4, 6, 4, 1.0), (4, 8, 5, 1.0)],
-        *[(5, 7, 3, 1.0), (5, 8, 4, 1.0), (5, 9, 5, 1.0)],
-    ]
-)
-# Force cross product v x* = [[skew(w), 0], [skew(v_lin), skew(w)]] for v = [v_lin; w].
-_CRF_TABLE = _table(_skew_entries(0, 0, 3, 1.0) + _skew_entries(3, 0, 0, 1.0) + _skew_entries(3, 3, 3, 1.0))
+@kernel
+def _regressor_columns(
+    J: NDArray[np.float64],
+    dJ: NDArray[np.float64],
+    support: NDArray[np.float64],
+    X_inv: NDArray[np.float64],
+    gravity: NDArray[np.float64],
+    qd: NDArray[np.float64],
+    qd_r: NDArray[np.float64],
+    qdd_r: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """``Y`` of the module notes, body by body (compiled): ``Y_k = J_k^T [L(w) + 1/2 (v x* L(u) + u x* L(v))]``.
 
-
-def _scatter(x: NDArray[np.float64], table: tuple[NDArray[np.intp], ...], ncols: int) -> NDArray[np.float64]:
-    """Batch of sparse 6 x ncols matrices whose entries are signed components of the rows of ``x``."""
-    rows, cols, srcs, signs = table
-    out = np.zeros((x.shape[0], 6, ncols))
-    out[:, rows, cols] = x[:, srcs] * signs
-    return out
+    ``J, dJ`` Pinocchio's world Jacobian and its rate (6 x nv), ``support[k]`` 1 on the joints that move
+    body ``k``, ``X_inv[k]`` the action matrix from world to joint ``k``'s frame, ``gravity`` the spatial
+    gravity.  In the joint frame: ``v = J_k qd``, ``u = J_k qd_r``, ``w = J_k qdd_r + J_k' qd_r - g - 1/2 v x u``.
+    """
+    nb = support.shape[0]
+    nv = J.shape[1]
+    Y = np.zeros((nv, N_BODY_PARAMETERS * nb))
+    Jk = np.empty((6, nv))
+    Jl = np.empty((6, nv))
+    world = np.empty((3, 6))  # v, u, a in the world frame
+    local = np.empty((3, 6))
+    crf_v = np.empty((6, 6))
+    crf_u = np.empty((6, 6))
+    L_w = np.empty((6, N_BODY_PARAMETERS))
+    L_u = np.empty((6, N_BODY_PARAMETERS))
+    L_v = np.empty((6, N_BODY_PARAMETERS))
+    R = np.empty((6, N_BODY_PARAMETERS))
+    w = np.empty(6)
+    for k in range(nb):
+        for r in range(6):
+            v_r = 0.0
+            u_r = 0.0
+            a_r = -gravity[r]
+            for j in range(nv):
+                s = support[k, j]
+                Jk[r, j] = J[r, j] * s
+                v_r += Jk[r, j] * qd[j]
+                u_r += Jk[r, j] * qd_r[j]
+                a_r += Jk[r, j] * qdd_r[j] + dJ[r, j] * s * qd_r[j]
+            world[0, r] = v_r
+            world[1, r] = u_r
+            world[2, r] = a_r
+        X = X_inv[k]
+        for r in range(6):
+            for j in range(nv):
+                acc = 0.0
+                for c in range(6):
+                    acc += X[r, c] * Jk[c, j]
+                Jl[r, j] = acc
+            for i in range(3):
+                acc = 0.0
+                for c in range(6):
+                    acc += X[r, c] * world[i, c]
+                local[i, r] = acc
+        _force_cross(local[0], crf_v)
+        _force_cross(local[1], crf_u)
+        for r in range(6):  # v x u = -(v x*)^T u
+            acc = 0.0
+            for c in range(6):
+                acc += crf_v[c, r] * local[1, c]
+            w[r] = local[2, r] + 0.5 * acc
+        _inertia_map(w, L_w)
+        _inertia_map(local[1], L_u)
+        _inertia_map(local[0], L_v)
+        for r in range(6):
+            for p in range(N_BODY_PARAMETERS):
+                acc = 0.0
+                for c in range(6):
+                    acc += crf_v[r, c] * L_u[c, p] + crf_u[r, c] * L_v[c, p]
+                R[r, p] = L_w[r, p] + 0.5 * acc
+        o = N_BODY_PARAMETERS * k
+        for j in range(nv):
+            for p in range(N_BODY_PARAMETERS):
+                acc = 0.0
+                for r in range(6):
+                    acc += Jl[r, j] * R[r, p]
+                Y[j, o + p] = acc
+    return Y
 
 
 # --------------------------------------------------------------------------------------------------
@@ -158,8 +244,8 @@ class SlotineLiRegressor:
 
     The constructor copies the model and allocates one private ``pin.Data``
     plus the support masks of the bodies; a call costs one
-    ``computeCoriolisMatrix`` and about 25 batched numpy operations (no loop
-    over parameters).  An instance is not thread-safe (it reuses its data).
+    ``computeCoriolisMatrix``, one read of each body's placement and one
+    compiled kernel.  An instance is not thread-safe (it reuses its data and buffers).
     """
 
     def __init__(self, model: pin.Model) -> None:
@@ -171,41 +257,37 @@ class SlotineLiRegressor:
         self.nq: int = int(self.model.nq)
         self.nbodies: int = int(self.model.njoints) - 1
         self.nparameters: int = N_BODY_PARAMETERS * self.nbodies
-        mask = np.zeros((self.nbodies, 1, self.nv))
+        support = np.zeros((self.nbodies, self.nv))
         for k in range(1, self.model.njoints):
             for j in self.model.supports[k]:
                 if j == 0:
                     continue
                 joint = self.model.joints[j]
-                mask[k - 1, 0, joint.idx_v : joint.idx_v + joint.nv] = 1.0
-        self._mask = mask
+                support[k - 1, joint.idx_v : joint.idx_v + joint.nv] = 1.0
+        self._support = support
         self._gravity = np.array(self.model.gravity.vector, dtype=float)
-        self._columns = np.zeros((self.nbodies, 6, self.nv + 3))
+        self._X_inv = np.zeros((self.nbodies, 6, 6))
 
-    def __call__(self, q: ArrayLike, qd: ArrayLike, qd_r: ArrayLike, qdd_r: ArrayLike) -> NDArray[np.float64]:
-        """Return ``Y`` with ``Y @ theta = M(q) qdd_r + C(q, qd) qd_r + G(q)``."""
-        q_, qd_, qd_r_, qdd_r_ = self._inputs(q, qd, qd_r, qdd_r)
+    def __call__(
+        self, q: ArrayLike, qd: ArrayLike, qd_r: ArrayLike, qdd_r: ArrayLike, *, checked: bool = False
+    ) -> NDArray[np.float64]:
+        """Return ``Y`` with ``Y @ theta = M(q) qdd_r + C(q, qd) qd_r + G(q)``.
+
+        ``checked=True`` says that the four vectors are already finite float arrays of the model's
+        sizes (a law that validated them), and skips their validation.
+        """
+        if checked:
+            q_, qd_, qd_r_, qdd_r_ = q, qd, qd_r, qdd_r
+        else:
+            q_, qd_, qd_r_, qdd_r_ = self._inputs(q, qd, qd_r, qdd_r)
         model, data, nv, nb = self.model, self.data, self.nv, self.nbodies
         if nb == 0:
             return np.zeros((nv, 0))
         pin.computeCoriolisMatrix(model, data, q_, qd_)  # fills data.J, data.dJ (world) and data.oMi
-        J = data.J * self._mask  # (nb, 6, nv): body k's world Jacobian, zero outside its support
-        # World-frame columns to move to each joint frame: J, v = J qd, u = J qd_r, J qdd_r + J' qd_r - g.
-        cols = self._columns
-        cols[:, :, :nv] = J
-        cols[:, :, nv : nv + 3] = J @ np.stack((qd_, qd_r_, qdd_r_), axis=1)
-        cols[:, :, nv + 2] += (data.dJ * self._mask) @ qd_r_ - self._gravity
-        X_inv = np.array([data.oMi[k].actionInverse for k in range(1, nb + 1)])  # (nb, 6, 6)
-        local = X_inv @ cols
-        J_l, v_l, u_l, a_l = local[:, :, :nv], local[:, :, nv], local[:, :, nv + 1], local[:, :, nv + 2]
-        crf = _scatter(local[:, :, nv : nv + 2].transpose(2, 0, 1).reshape(2 * nb, 6), _CRF_TABLE, 6)
-        crf_v, crf_u = crf[:nb], crf[nb:]  # v x*, u x*  (nb, 6, 6) each
-        # v x u (motion cross) = -(v x*)^T u
-        w_l = a_l + 0.5 * (crf_v.transpose(0, 2, 1) @ u_l[:, :, None])[:, :, 0]
-        L = _scatter(np.concatenate((w_l, u_l, v_l)), _L_TABLE, N_BODY_PARAMETERS)
-        L_w, L_u, L_v = L[:nb], L[nb : 2 * nb], L[2 * nb :]
-        R = L_w + 0.5 * (crf_v @ L_u + crf_u @ L_v)  # (nb, 6, 10), joint frame
-        return (J_l.transpose(0, 2, 1) @ R).transpose(1, 0, 2).reshape(nv, self.nparameters)
+        X_inv = self._X_inv
+        for k in range(nb):
+            X_inv[k] = data.oMi[k + 1].actionInverse
+        return _regressor_columns(data.J, data.dJ, self._support, X_inv, self._gravity, qd_, qd_r_, qdd_r_)
 
     def _inputs(
         self, q: ArrayLike, qd: ArrayLike, qd_r: ArrayLike, qdd_r: ArrayLike

@@ -272,7 +272,7 @@ class _HybridLaw(Law):
     def _measure(self, t: float, q: ArrayLike, v: ArrayLike) -> tuple[ConstraintSpaceTerms, TangentErrors]:
         q_ = as_vector(q, self.assembly.nq, "q")
         v_ = as_vector(v, self.assembly.nv, "v")
-        terms = self.space.terms(self.data, q_, v_)
+        terms = self.space.terms(self.data, q_, v_, checked=True)
         R = self.data.oMf[self.space.frame].rotation
         return terms, self.task.errors(t, terms.x_t, R, terms.xd_w[1:])
 
