@@ -107,6 +107,7 @@ from formulations._checks import as_vector, positive
 from formulations.assembly import Assembly
 from formulations.constraint_space import ConstraintSpaceTerms, SingleArmConstraintSpace
 from formulations.errors import NonFiniteError, ParameterError
+from formulations.jit import kernel
 from formulations.regressor import SlotineLiRegressor, parameters
 from qphybrid.context import StepContext
 from qphybrid.laws.base import Demand, Law, check_same_model
@@ -180,6 +181,200 @@ class HybridSignals(NamedTuple):
     sigma: float | None = None
 
 
+@kernel
+def _lu(A: Matrix) -> tuple[Matrix, NDArray[np.intp], bool]:
+    """``(LU, perm, ok)``: LU of ``A[perm]`` with partial pivoting; ``ok`` is False for an exactly singular ``A``."""
+    n = A.shape[0]
+    LU = A.copy()
+    perm = np.arange(n)
+    for c in range(n):
+        p = c
+        for i in range(c + 1, n):
+            if abs(LU[i, c]) > abs(LU[p, c]):
+                p = i
+        if LU[p, c] == 0.0:
+            return LU, perm, False
+        if p != c:
+            for j in range(n):
+                LU[c, j], LU[p, j] = LU[p, j], LU[c, j]
+            perm[c], perm[p] = perm[p], perm[c]
+        for i in range(c + 1, n):
+            f = LU[i, c] / LU[c, c]
+            LU[i, c] = f
+            for j in range(c + 1, n):
+                LU[i, j] -= f * LU[c, j]
+    return LU, perm, True
+
+
+@kernel
+def _lu_solve(LU: Matrix, perm: NDArray[np.intp], b: Vector) -> Vector:
+    """``x`` with ``A x = b`` from :func:`_lu`'s factors."""
+    n = LU.shape[0]
+    x = np.empty(n)
+    for i in range(n):
+        acc = b[perm[i]]
+        for j in range(i):
+            acc -= LU[i, j] * x[j]
+        x[i] = acc
+    for i in range(n - 1, -1, -1):
+        acc = x[i]
+        for j in range(i + 1, n):
+            acc -= LU[i, j] * x[j]
+        x[i] = acc / LU[i, i]
+    return x
+
+
+@kernel
+def _lu_solve_transposed(LU: Matrix, perm: NDArray[np.intp], B: Matrix) -> Matrix:
+    """``X`` with ``A^T X = B`` from :func:`_lu`'s factors (``A^T = U^T L^T P``)."""
+    n, m = B.shape
+    Z = np.empty((n, m))
+    for c in range(m):
+        for i in range(n):  # U^T z = b
+            acc = B[i, c]
+            for j in range(i):
+                acc -= LU[j, i] * Z[j, c]
+            Z[i, c] = acc / LU[i, i]
+        for i in range(n - 1, -1, -1):  # L^T w = z
+            acc = Z[i, c]
+            for j in range(i + 1, n):
+                acc -= LU[j, i] * Z[j, c]
+            Z[i, c] = acc
+    X = np.empty((n, m))
+    for i in range(n):
+        for c in range(m):
+            X[perm[i], c] = Z[i, c]
+    return X
+
+
+@kernel
+def _joint_reference(J: Matrix, J_dot: Matrix, xd_r: Vector, xdd_r: Vector) -> tuple[Vector, Vector, bool]:
+    """``qd_r = J^-1 xd_r``, ``qdd_r = J^-1 (xdd_r - J' qd_r)`` (Property 3 in constraint space, compiled)."""
+    n = J.shape[0]
+    LU, perm, ok = _lu(J)
+    qd_r = _lu_solve(LU, perm, xd_r)
+    rhs = xdd_r.copy()
+    for i in range(n):
+        for j in range(n):
+            rhs[i] -= J_dot[i, j] * qd_r[j]
+    return qd_r, _lu_solve(LU, perm, rhs), ok
+
+
+@kernel
+def _from_joint_space(J: Matrix, Y: Matrix) -> tuple[Matrix, bool]:
+    """``J^-T Y`` (the constraint-space regressor of the joint one, compiled)."""
+    LU, perm, ok = _lu(J)
+    return _lu_solve_transposed(LU, perm, Y), ok
+
+
+@kernel
+def _sliding(
+    J_w: Matrix,
+    J_w_dot: Matrix,
+    xd_w: Vector,
+    xd_td: Vector,
+    xdd_td: Vector,
+    e_t: Vector,
+    ed_t: Vector,
+    k_a: Vector,
+    xd_fr: float,
+    xdd_fr: float,
+) -> tuple[Vector, Vector, Vector, Vector]:
+    """The reference motion, sliding variable and joint reference rates of Part II eqs 37-39 / 54-56 (compiled).
+
+    ``xd_wr = [xd_fr; xd_td - k_a e_t]``, ``xdd_wr = [xdd_fr; xdd_td - k_a ed_t]`` (eqs 37, 54; the normal
+    row is ``0`` for eq 37 and ``k_b ebar_f``, ``k_b e_f`` for eq 54), ``s = xd_w - xd_wr`` (eqs 38, 55),
+    ``qd_r = J_w^-1 xd_wr``, ``qdd_r = J_w^-1 (xdd_wr - J_w' qd_r)``.  Returns ``(xd_wr, s, qd_r, qdd_r)``;
+    ``J_w`` passed the condition check of :meth:`SingleArmConstraintSpace.terms`.
+    """
+    n = xd_w.shape[0]
+    xd_wr = np.empty(n)
+    xdd_wr = np.empty(n)
+    xd_wr[0] = xd_fr
+    xdd_wr[0] = xdd_fr
+    for i in range(1, n):
+        xd_wr[i] = xd_td[i - 1] - k_a[i - 1] * e_t[i - 1]
+        xdd_wr[i] = xdd_td[i - 1] - k_a[i - 1] * ed_t[i - 1]
+    s = xd_w - xd_wr
+    qd_r, qdd_r, _ = _joint_reference(J_w, J_w_dot, xd_wr, xdd_wr)
+    return xd_wr, s, qd_r, qdd_r
+
+
+@kernel
+def _adaptive_command(
+    J_w: Matrix,
+    Y: Matrix,
+    s: Vector,
+    theta: Vector,
+    Gamma_inv: Matrix,
+    dt: float,
+    sigma: float,
+    k: Matrix,
+    normal: float,
+) -> tuple[Vector, Vector, Vector, float]:
+    """One step of Part II eqs 41-42 / 57-58 (compiled).
+
+    ``R = J_w^-T Y`` (eqs 39, 56), ``theta' = theta - dt Gamma^-1 (R^T s + sigma theta)`` (explicit
+    Euler of eqs 42, 58; ``dt = 0`` keeps ``theta``), ``F = R theta' - k s + E_f normal`` (eqs 41, 57)
+    and ``tau = J_w^T F``.  Returns ``(theta', F, tau, |theta'|)``.
+    """
+    n = s.shape[0]
+    P = theta.shape[0]
+    R, _ = _from_joint_space(J_w, Y)
+    new = theta.copy()
+    if dt != 0.0:
+        drive = np.empty(P)
+        for p in range(P):
+            acc = sigma * theta[p]
+            for i in range(n):
+                acc += R[i, p] * s[i]
+            drive[p] = acc
+        for p in range(P):
+            acc = 0.0
+            for c in range(P):
+                acc += Gamma_inv[p, c] * drive[c]
+            new[p] = theta[p] - dt * acc
+    norm = 0.0
+    for p in range(P):
+        norm += new[p] * new[p]
+    F = np.empty(n)
+    for i in range(n):
+        acc = 0.0
+        for p in range(P):
+            acc += R[i, p] * new[p]
+        for j in range(n):
+            acc -= k[i, j] * s[j]
+        F[i] = acc
+    F[0] += normal
+    tau = np.zeros(n)
+    for i in range(n):
+        for j in range(n):
+            tau[i] += J_w[j, i] * F[j]
+    return new, F, tau, np.sqrt(norm)
+
+
+@kernel
+def _computed_torque(
+    M_w: Matrix, C_w: Matrix, G_w: Vector, xd_w: Vector, J_w: Matrix, xdd_t: Vector, force_star: float
+) -> tuple[Vector, Vector]:
+    """Part II eq 31, ``F = M_w E_t xdd_t* + C_w xd_w + G_w + E_f lambda*``, and ``tau = J_w^T F`` (compiled)."""
+    n = G_w.shape[0]
+    F = np.empty(n)
+    for i in range(n):
+        acc = G_w[i]
+        for j in range(n):
+            acc += C_w[i, j] * xd_w[j]
+        for j in range(1, n):
+            acc += M_w[i, j] * xdd_t[j - 1]
+        F[i] = acc
+    F[0] += force_star
+    tau = np.zeros(n)
+    for i in range(n):
+        for j in range(n):
+            tau[i] += J_w[j, i] * F[j]
+    return F, tau
+
+
 def constraint_space_regressor(
     joint_regressor: Callable[[Vector, Vector], Matrix],
     J: Matrix,
@@ -194,12 +389,19 @@ def constraint_space_regressor(
     (Part II eqs 39a, 56a with ``J = J_w``) or ``M_c xdd_r + C_c xd_r + G_c``
     (Part III eq 45a with ``J = J_c``).  See the module notes for the derivation.
     """
-    qd_r = np.asarray(np.linalg.solve(J, xd_r), dtype=np.float64)
-    qdd_r = np.asarray(np.linalg.solve(J, xdd_r - J_dot @ qd_r), dtype=np.float64)
-    return np.asarray(np.linalg.solve(J.T, joint_regressor(qd_r, qdd_r)), dtype=np.float64)
+    J = np.asarray(J, dtype=np.float64)
+    qd_r, qdd_r, ok = _joint_reference(
+        J, np.asarray(J_dot, dtype=np.float64), np.asarray(xd_r, dtype=np.float64), np.asarray(xdd_r, dtype=np.float64)
+    )
+    if not ok:
+        raise np.linalg.LinAlgError("Singular matrix")
+    R, _ = _from_joint_space(J, np.asarray(joint_regressor(qd_r, qdd_r), dtype=np.float64))
+    return R
 
 
 def _scalar_force(value: ForceInput, name: str) -> float:
+    if type(value) is float and math.isfinite(value):  # the common case: StepContext.surface_force
+        return value
     return float(as_vector(np.atleast_1d(np.asarray(value, dtype=float)), 1, name)[0])
 
 
@@ -269,21 +471,23 @@ class _HybridLaw(Law):
         """Size of the torque vector (the arm's joints)."""
         return self.assembly.n_actuated
 
-    def _measure(self, t: float, q: ArrayLike, v: ArrayLike) -> tuple[ConstraintSpaceTerms, TangentErrors]:
-        q_ = as_vector(q, self.assembly.nq, "q")
-        v_ = as_vector(v, self.assembly.nv, "v")
-        terms = self.space.terms(self.data, q_, v_, checked=True)
+    def _measure(self, t: float, q: Vector, v: Vector) -> tuple[ConstraintSpaceTerms, TangentErrors]:
+        """The constraint-space terms and tangent errors at ``(q, v)`` (validated by :meth:`step`)."""
+        terms = self.space.terms(self.data, q, v, checked=True)
         R = self.data.oMf[self.space.frame].rotation
         return terms, self.task.errors(t, terms.x_t, R, terms.xd_w[1:])
 
     @abstractmethod
-    def _evaluate(self, t: float, q: ArrayLike, v: ArrayLike, force: float) -> HybridSignals: ...
+    def _evaluate(self, t: float, q: Vector, v: Vector, force: float) -> HybridSignals: ...
 
     def step(self, t: float, q: ArrayLike, v: ArrayLike, force: ForceInput) -> HybridSignals:
         """Evaluate the law at ``t``, state ``(q, v)`` and measured normal force; return (and keep) its signals."""
         t = check_time(t)
+        return self._step(t, as_vector(q, self.assembly.nq, "q"), as_vector(v, self.assembly.nv, "v"), force)
+
+    def _step(self, t: float, q: Vector, v: Vector, force: ForceInput) -> HybridSignals:
         rec = self._evaluate(t, q, v, _scalar_force(force, "force"))
-        if not np.all(np.isfinite(rec.tau)):
+        if not np.isfinite(rec.tau).all():
             raise NonFiniteError(f"{type(self).__name__} produced a non-finite torque {rec.tau} at t={t}")
         self._last = rec
         return rec
@@ -306,7 +510,8 @@ class _HybridLaw(Law):
 
     def update(self, t: float, m: StepContext, realization: str) -> Demand:
         """The law's torque ``T = J_w^T F`` at the measured state and normal force (the torque realization)."""
-        rec = self.step(t, m.q, m.v, m.surface_force(self.contact, type(self).__name__))
+        force = m.surface_force(self.contact, type(self).__name__)
+        rec = self._step(check_time(t), m.q, m.v, force)  # the context's state is checked
         return Demand(
             rec,
             tau=rec.tau,
@@ -382,7 +587,9 @@ class HybridComputedTorque(_HybridLaw):
         lam_d = self.lambda_d(t)
         tg = self.targets(t, err, np.array([force]), lam_d)  # eqs 30b-32, shared with SurfaceAccelerationLaw
         self._targets = tg
-        F = terms.M_w @ (self.E_t @ tg.xdd_t) + terms.C_w @ terms.xd_w + terms.G_w + self.E_f @ tg.force_star
+        F, tau = _computed_torque(
+            terms.M_w, terms.C_w, terms.G_w, terms.xd_w, terms.J_w, tg.xdd_t, float(tg.force_star[0])
+        )
         return HybridSignals(
             t=t,
             x_t=err.x_t,
@@ -394,7 +601,7 @@ class HybridComputedTorque(_HybridLaw):
             e_force=float(tg.e_force[0]),
             e_force_integral=float(tg.e_integral[0]),
             F=F,
-            tau=terms.to_joint_space(F),
+            tau=tau,
         )
 
     # ------------------------------------------------------------------ the one law interface
@@ -468,19 +675,33 @@ class _AdaptiveHybridLaw(_HybridLaw):
         super().reset()
         self.states.reset()
 
-    def _regressor(
-        self, q: ArrayLike, v: ArrayLike, terms: ConstraintSpaceTerms, xd_r: Vector, xdd_r: Vector
-    ) -> Matrix:
-        q_ = as_vector(q, self.assembly.nq, "q")
-        v_ = as_vector(v, self.assembly.nv, "v")
-        return constraint_space_regressor(
-            lambda a, b: self.regressor(q_, v_, a, b), terms.J_w, terms.J_w_dot, xd_r, xdd_r
-        )
+    def _command(
+        self,
+        q: Vector,
+        v: Vector,
+        terms: ConstraintSpaceTerms,
+        err: TangentErrors,
+        ref: tuple[float, float],
+        normal: float,
+        dt: float | None,
+        theta: Vector,
+    ) -> tuple[Vector, Vector, Vector, Vector, Vector, float]:
+        """Eqs 37-42 / 54-58 from the estimate ``theta`` kept at the previous call.
 
-    def _estimate(self, dt: float | None, theta: Vector, R: Matrix, s: Vector) -> tuple[Vector, float]:
-        if dt is not None:
-            theta = self.adaptation.advance(theta, R.T @ s, dt)
-        return theta, self.adaptation.sigma(theta)
+        ``ref`` is the normal row ``(xd_fr, xdd_fr)`` of the reference motion, ``normal`` the law's
+        normal feed-through (``E_f`` times it is added to ``F``).  Returns ``(xd_wr, s, theta', F, tau,
+        sigma(theta'))``.
+        """
+        xd_wr, s, qd_r, qdd_r = _sliding(
+            terms.J_w, terms.J_w_dot, terms.xd_w, err.xd_td, err.xdd_td, err.e_t, err.ed_t, self.k_a, *ref
+        )
+        Y = self.regressor(q, v, qd_r, qdd_r, checked=True)
+        a = self.adaptation
+        sigma = 0.0 if dt is None else a.sigma(theta)
+        new, F, tau, norm = _adaptive_command(
+            terms.J_w, Y, s, theta, a.Gamma_inv, 0.0 if dt is None else dt, sigma, self.k, normal
+        )
+        return xd_wr, s, new, F, tau, a.leakage(norm, a.sigma0, a.theta_bar)
 
 
 class RobustAdaptiveHybrid(_AdaptiveHybridLaw):
@@ -558,14 +779,10 @@ class RobustAdaptiveHybrid(_AdaptiveHybridLaw):
         terms, err = self._measure(t, q, v)
         lam_d = float(self.lambda_d(t)[0])
         e_lam = force - lam_d
-        xd_wr = self.E_t @ (err.xd_td - self.k_a * err.e_t)
-        xdd_wr = self.E_t @ (err.xdd_td - self.k_a * err.ed_t)
-        s = terms.xd_w - xd_wr
-        R = self._regressor(q, v, terms, xd_wr, xdd_wr)
         dt, st = self.states.base(t)
-        theta, sigma = self._estimate(dt, st["theta"], R, s)
+        normal = force - float(self.k_f[0]) * e_lam  # E_f (lambda - k_f e_lambda), eq 41
+        xd_wr, s, theta, F, tau, sigma = self._command(q, v, terms, err, (0.0, 0.0), normal, dt, st["theta"])
         self.states.accept(t, {"theta": theta})
-        F = R @ theta - self.k @ s + self.E_f @ (np.array([force]) - self.k_f * e_lam)
         return HybridSignals(
             t=t,
             x_t=err.x_t,
@@ -577,7 +794,7 @@ class RobustAdaptiveHybrid(_AdaptiveHybridLaw):
             e_force=e_lam,
             e_force_integral=None,
             F=F,
-            tau=terms.to_joint_space(F),
+            tau=tau,
             sliding=s,
             xd_r=xd_wr,
             theta_hat=theta.copy(),
@@ -667,13 +884,10 @@ class AdaptiveHybridImpedance(_AdaptiveHybridLaw):
         e_f = f_d - force
         dt, st = self.states.base(t)
         ebar = float(st["ebar_f"][0]) + (0.0 if dt is None else dt * e_f)
-        xd_wr = np.r_[self.k_b * ebar, err.xd_td - self.k_a * err.e_t]
-        xdd_wr = np.r_[self.k_b * e_f, err.xdd_td - self.k_a * err.ed_t]
-        s = terms.xd_w - xd_wr
-        R = self._regressor(q, v, terms, xd_wr, xdd_wr)
-        theta, sigma = self._estimate(dt, st["theta"], R, s)
+        ref = (self.k_b * ebar, self.k_b * e_f)  # the normal row of eq 54
+        normal = f_d + self.k_f * ebar  # E_f (f_d + k_f ebar_f), eq 57
+        xd_wr, s, theta, F, tau, sigma = self._command(q, v, terms, err, ref, normal, dt, st["theta"])
         self.states.accept(t, {"theta": theta, "ebar_f": np.array([ebar])})
-        F = R @ theta - self.k @ s + self.E_f[:, 0] * (f_d + self.k_f * ebar)
         if not math.isfinite(ebar):
             raise NonFiniteError(f"AdaptiveHybridImpedance: the force integral is not finite at t={t}")
         return HybridSignals(
@@ -687,7 +901,7 @@ class AdaptiveHybridImpedance(_AdaptiveHybridLaw):
             e_force=e_f,
             e_force_integral=ebar,
             F=F,
-            tau=terms.to_joint_space(F),
+            tau=tau,
             sliding=s,
             xd_r=xd_wr,
             theta_hat=theta.copy(),
