@@ -106,7 +106,7 @@ from numpy.typing import ArrayLike, NDArray
 from formulations._checks import as_vector, positive
 from formulations.assembly import Assembly
 from formulations.constraint_space import ConstraintSpaceTerms, SingleArmConstraintSpace
-from formulations.errors import NonFiniteError, ParameterError
+from formulations.errors import NonFiniteError, ParameterError, ShapeError
 from formulations.jit import kernel
 from formulations.regressor import SlotineLiRegressor, parameters
 from qphybrid.context import StepContext
@@ -692,6 +692,10 @@ class _AdaptiveHybridLaw(_HybridLaw):
         normal feed-through (``E_f`` times it is added to ``F``).  Returns ``(xd_wr, s, theta', F, tau,
         sigma(theta'))``.
         """
+        if not err.xd_td.shape == err.xdd_td.shape == err.e_t.shape:  # the kernel does not check its bounds
+            raise ShapeError(
+                f"{type(self).__name__}: the trajectory returned shapes {err.xd_td.shape}, {err.xdd_td.shape}"
+            )
         xd_wr, s, qd_r, qdd_r = _sliding(
             terms.J_w, terms.J_w_dot, terms.xd_w, err.xd_td, err.xdd_td, err.e_t, err.ed_t, self.k_a, *ref
         )

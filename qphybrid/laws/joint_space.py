@@ -56,8 +56,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from formulations._checks import as_vector, finite, positive
 from formulations.assembly import Assembly
-from formulations.dynamics import coriolis_matrix, gravity, mass_matrix
+from formulations.dynamics import coriolis_matrix, mass_matrix
 from formulations.errors import NonFiniteError, ParameterError, ShapeError
+from formulations.jit import kernel
 from qphybrid.context import StepContext
 from qphybrid.laws.base import Demand, Law
 from qphybrid.laws.trajectory import Trajectory, TrajectoryPoint, require_trajectory
@@ -155,6 +156,45 @@ def _acceleration(p: TrajectoryPoint, who: str) -> tuple[Vector, Vector, Vector]
     return p.q, p.qd, p.qdd
 
 
+@kernel
+def _nominal_torque(
+    q: Vector,
+    qd: Vector,
+    q_d: Vector,
+    qd_d: Vector,
+    qdd_d: Vector,
+    M0: NDArray[np.float64],
+    C0: NDArray[np.float64],
+    G0: Vector,
+    mu: float,
+    k_d: float,
+) -> tuple[Vector, Vector, Vector, Vector]:
+    """Eq 2's ``T_nom = M_0(q_d) edd_r + C_0(q_d, qd_d) ed_r + G_0(q_d) - k_d e_s`` (compiled).
+
+    ``e = q - q_d``, ``ed = qd - qd_d``, ``ed_r = qd_d - mu e``, ``edd_r = qdd_d - mu ed``,
+    ``e_s = ed + mu e``; ``M0`` is Pinocchio's ``crba`` (upper triangle).  Returns ``(e, ed, e_s, T_nom)``.
+    """
+    n = q.shape[0]
+    e = q - q_d
+    ed = qd - qd_d
+    e_s = np.empty(n)
+    ed_r = np.empty(n)
+    edd_r = np.empty(n)
+    for i in range(n):
+        ed_r[i] = qd_d[i] - mu * e[i]
+        edd_r[i] = qdd_d[i] - mu * ed[i]
+        e_s[i] = ed[i] + mu * e[i]
+    T = np.empty(n)
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            acc += (M0[i, j] if i <= j else M0[j, i]) * edd_r[j]
+        for j in range(n):
+            acc += C0[i, j] * ed_r[j]
+        T[i] = acc + G0[i] - k_d * e_s[i]
+    return e, ed, e_s, T
+
+
 class OnlineNominal:
     """``T_nom`` of eq 2 evaluated on line: three Pinocchio calls (``crba``, Coriolis matrix, gravity).
 
@@ -173,14 +213,13 @@ class OnlineNominal:
     def terms(self, t: float, q: Vector, qd: Vector) -> NominalTerms:
         """``e, ed, e_s, T_nom`` at time ``t`` and state ``(q, qd)`` (already validated)."""
         q_d, qd_d, qdd_d = _acceleration(self.trajectory(t), "OnlineNominal")
-        e, ed = q - q_d, qd - qd_d
-        ed_r = qd_d - self.mu * e
-        edd_r = qdd_d - self.mu * ed
-        e_s = ed + self.mu * e
-        M0 = mass_matrix(self.model, self.data, q_d)
-        C0 = coriolis_matrix(self.model, self.data, q_d, qd_d)
-        G0 = gravity(self.model, self.data, q_d)
-        return NominalTerms(e, ed, e_s, M0 @ edd_r + C0 @ ed_r + G0 - self.k_d * e_s)
+        if not q_d.shape == qd_d.shape == qdd_d.shape == q.shape:  # the kernel does not check its bounds
+            raise ShapeError(f"OnlineNominal: the trajectory returned shapes {q_d.shape}, {qd_d.shape}, {qdd_d.shape}")
+        model, data = self.model, self.data
+        M0 = pin.crba(model, data, q_d)  # upper triangle
+        C0 = pin.computeCoriolisMatrix(model, data, q_d, qd_d)
+        G0 = pin.computeGeneralizedGravity(model, data, q_d)
+        return NominalTerms(*_nominal_torque(q, qd, q_d, qd_d, qdd_d, M0, C0, G0, self.mu, self.k_d))
 
 
 class PrecomputedNominal:
@@ -288,8 +327,11 @@ class JointSpaceController(Law):
     def step(self, t: float, q: ArrayLike, qd: ArrayLike) -> LawSignals:
         """Evaluate the law at time ``t`` and state ``(q, qd)``; return (and keep) its signals."""
         t = finite(t, "t")
-        rec = self._evaluate(t, as_vector(q, self.nv, "q"), as_vector(qd, self.nv, "qd"))
-        if not np.all(np.isfinite(rec.tau)):
+        return self._step(t, as_vector(q, self.nv, "q"), as_vector(qd, self.nv, "qd"))
+
+    def _step(self, t: float, q: Vector, qd: Vector) -> LawSignals:
+        rec = self._evaluate(t, q, qd)
+        if not np.isfinite(rec.tau).all():
             raise NonFiniteError(f"{type(self).__name__} produced a non-finite torque {rec.tau} at t={t}")
         self._last = rec
         return rec
@@ -326,7 +368,7 @@ class JointSpaceController(Law):
 
     def update(self, t: float, m: StepContext, realization: str) -> Demand:
         """The law's torque at the measured state: the QP's target ``tau*``."""
-        rec = self.step(t, m.q, m.v)
+        rec = self._step(finite(t, "t"), m.q, m.v)  # the context's state is checked
         estimate = None if rec.a_hat is None or rec.b_hat is None else np.r_[rec.a_hat, rec.b_hat]
         return Demand(rec, tau=rec.tau, error=rec.e, sliding=rec.e_s, estimate=estimate)
 

@@ -24,10 +24,30 @@ import pinocchio as pin
 
 from formulations._checks import positive
 from formulations.dynamics import gravity
+from formulations.errors import ShapeError
+from formulations.jit import kernel
 from qphybrid.laws.joint_space import JointSpaceController, LawSignals, Vector, arm_dimension
 from qphybrid.laws.trajectory import Trajectory, require_trajectory
 
 __all__ = ["PDLaw"]
+
+
+@kernel
+def _pd(
+    q: Vector, qd: Vector, q_d: Vector, qd_d: Vector, k_p: float, k_v: float
+) -> tuple[Vector, Vector, Vector, Vector]:
+    """``(e, ed, e_s, T)``: ``T = -k_p e - k_v ed`` (line 832, module notes), ``e_s = ed + (k_p / k_v) e``."""
+    n = q.shape[0]
+    e = np.empty(n)
+    ed = np.empty(n)
+    e_s = np.empty(n)
+    T = np.empty(n)
+    for i in range(n):
+        e[i] = q[i] - q_d[i]
+        ed[i] = qd[i] - qd_d[i]
+        T[i] = -k_p * e[i] - k_v * ed[i]
+        e_s[i] = ed[i] + (k_p / k_v) * e[i]
+    return e, ed, e_s, T
 
 
 class PDLaw(JointSpaceController):
@@ -59,8 +79,9 @@ class PDLaw(JointSpaceController):
     def _evaluate(self, t: float, q: Vector, qd: Vector) -> LawSignals:
         p = self.trajectory(t)
         qd_d = p.qd if p.qd is not None else np.zeros(self.nv)
-        e, ed = q - p.q, qd - qd_d
-        T = -self.k_p * e - self.k_v * ed
+        if not p.q.shape == qd_d.shape == q.shape:  # the kernel does not check its bounds
+            raise ShapeError(f"PDLaw: the trajectory returned shapes {p.q.shape}, {qd_d.shape}")
+        e, ed, e_s, T = _pd(q, qd, p.q, qd_d, self.k_p, self.k_v)
         if self.gravity_compensation:
             T = T + gravity(self.model, self.data, q)
-        return LawSignals(t, e, ed, ed + (self.k_p / self.k_v) * e, T, np.zeros(self.nv), T.copy())
+        return LawSignals(t, e, ed, e_s, T, np.zeros(self.nv), T.copy())

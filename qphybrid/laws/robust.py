@@ -77,6 +77,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from formulations._checks import as_vector, positive
 from formulations.errors import ParameterError, ShapeError
+from formulations.jit import kernel
 from qphybrid.laws.joint_space import JointSpaceLaw, RobustPart, TimeGrid
 from qphybrid.laws.trajectory import Trajectory
 
@@ -141,6 +142,64 @@ def continuous_vs_term(phi: float, e_s: Vector, xi: float) -> Vector:
 # --------------------------------------------------------------------------------------------------
 # Gain conditions of Theorems 1 and 2
 # --------------------------------------------------------------------------------------------------
+
+
+@kernel
+def _bounded_vs(e: Vector, ed: Vector, e_s: Vector, a: Vector, b: Vector, xi: float) -> tuple[Vector, float, float]:
+    """Eq 33 (and eq 43 with estimates), compiled: ``(T_rob, phi_r2, phi_u2)``.
+
+    ``phi_r2 = sum_i a_i |x_e|^i``, ``phi_u2 = sum_i b_i |x_e|^i`` with ``|x_e|^2 = |e|^2 + |ed|^2``
+    (:func:`polynomial_bound`), ``T_rob`` the sum of the two :func:`continuous_vs_term` s.
+    """
+    n = e.shape[0]
+    x2 = 0.0
+    ns2 = 0.0
+    for i in range(n):
+        x2 += e[i] * e[i] + ed[i] * ed[i]
+        ns2 += e_s[i] * e_s[i]
+    x = np.sqrt(x2)
+    n_s = np.sqrt(ns2)
+    phi_r = 0.0
+    for i in range(a.shape[0]):
+        phi_r += a[i] * x**i
+    phi_u = 0.0
+    for i in range(b.shape[0]):
+        phi_u += b[i] * x**i
+    c = 0.0
+    for phi in (phi_r, phi_u):
+        den = n_s * phi + xi
+        if den > 0.0:
+            c += phi * phi / den
+    T = np.empty(n)
+    for i in range(n):
+        T[i] = -c * e_s[i]
+    return T, phi_r, phi_u
+
+
+@kernel
+def _bound_estimate(
+    x: float, n_s: float, est: Vector, gamma: Vector, omega: float, old: Vector, dt: float, euler: bool
+) -> tuple[Vector, Vector, float]:
+    """One step of eq 42a/42b (compiled): ``(estimate, drive, max dt gamma omega)``.
+
+    ``drive = R^T |e_s|`` with ``R = [1, |x_e|, |x_e|^2, ...]`` (:func:`regressor_row`); from ``est``
+    and the previous drive ``old``, explicit Euler ``est + dt gamma (old - omega est)`` or the
+    trapezoid ``(est + dt/2 gamma (old - omega est + drive)) / (1 + dt/2 gamma omega)``.  ``dt = 0``
+    returns ``est``.
+    """
+    m = est.shape[0]
+    drive = np.empty(m)
+    new = np.empty(m)
+    g_max = -np.inf
+    for i in range(m):
+        drive[i] = x**i * n_s
+        g = dt * gamma[i] * omega
+        g_max = max(g_max, g)
+        if euler:
+            new[i] = est[i] + dt * gamma[i] * (old[i] - omega * est[i])
+        else:
+            new[i] = (est[i] + 0.5 * dt * gamma[i] * (old[i] - omega * est[i] + drive[i])) / (1.0 + 0.5 * g)
+    return new, drive, g_max
 
 
 class KnownBounds(NamedTuple):
@@ -308,10 +367,8 @@ class ContinuousVSLaw(JointSpaceLaw):
         self.beta = _nonnegative(beta, "beta")
 
     def _robust(self, t: float, e: Vector, ed: Vector, e_s: Vector) -> RobustPart:
-        x = math.sqrt(float(e @ e + ed @ ed))
-        phi_r, phi_u = polynomial_bound(self.a, x), polynomial_bound(self.b, x)
         xi = boundary_layer(self.alpha, self.beta, t)
-        T = continuous_vs_term(phi_r, e_s, xi) + continuous_vs_term(phi_u, e_s, xi)
+        T, phi_r, phi_u = _bounded_vs(e, ed, e_s, self.a, self.b, xi)
         return RobustPart(T, xi=xi, phi_r=phi_r, phi_u=phi_u)
 
 
@@ -429,24 +486,23 @@ class AdaptiveBoundLaw(JointSpaceLaw):
         self._anchor = None
         self._current = None
 
-    def _advance(self, est: Vector, gamma: Vector, omega: float, old: Vector, new: Vector, dt: float) -> Vector:
-        g = dt * gamma * omega
+    def _advance(
+        self, est: Vector, gamma: Vector, omega: float, old: Vector, x: float, n_s: float, dt: float
+    ) -> tuple[Vector, Vector]:
+        """``(estimate, drive)`` after a step ``dt`` from ``est`` (``dt = 0``: ``est`` itself)."""
+        new, drive, g_max = _bound_estimate(x, n_s, est, gamma, omega, old, dt, self.scheme == "euler")
         limit = 2.0 if self.scheme == "trapezoid" else 1.0
-        if float(np.max(g)) > limit:
+        if g_max > limit:
             raise ParameterError(
                 f"law 4's {self.scheme} step dt={dt} is too long for Gamma*omega={(gamma * omega).tolist()}: "
-                f"dt*gamma*omega = {float(np.max(g)):.4g} > {limit} would make the bound estimates negative; "
+                f"dt*gamma*omega = {g_max:.4g} > {limit} would make the bound estimates negative; "
                 "call the law more often"
             )
-        if self.scheme == "euler":
-            return est + dt * gamma * (old - omega * est)
-        return (est + 0.5 * dt * gamma * (old - omega * est + new)) / (1.0 + 0.5 * g)
+        return new, drive
 
     def _robust(self, t: float, e: Vector, ed: Vector, e_s: Vector) -> RobustPart:
         x = math.sqrt(float(e @ e + ed @ ed))
-        n_s = float(np.linalg.norm(e_s))
-        drive_a = regressor_row(x, len(self.a0)) * n_s
-        drive_b = regressor_row(x, len(self.b0)) * n_s
+        n_s = math.sqrt(float(e_s @ e_s))
         cur = self._current
         if cur is not None and cur.t is not None and t < cur.t:
             raise ParameterError(
@@ -456,14 +512,14 @@ class AdaptiveBoundLaw(JointSpaceLaw):
         if cur is not None and cur.t is not None and t > cur.t:
             self._anchor = cur
         base = self._anchor
-        if base is None or base.t is None:
-            a_hat, b_hat = self.a0.copy(), self.b0.copy()
+        if base is None or base.t is None:  # the first call: a0, b0 (a step of length 0)
+            a_hat, drive_a = self._advance(self.a0, self.Gamma_r, self.omega_r, self.a0, x, n_s, 0.0)
+            b_hat, drive_b = self._advance(self.b0, self.Gamma_u, self.omega_u, self.b0, x, n_s, 0.0)
         else:
             dt = t - base.t
-            a_hat = self._advance(base.a_hat, self.Gamma_r, self.omega_r, base.drive_a, drive_a, dt)
-            b_hat = self._advance(base.b_hat, self.Gamma_u, self.omega_u, base.drive_b, drive_b, dt)
+            a_hat, drive_a = self._advance(base.a_hat, self.Gamma_r, self.omega_r, base.drive_a, x, n_s, dt)
+            b_hat, drive_b = self._advance(base.b_hat, self.Gamma_u, self.omega_u, base.drive_b, x, n_s, dt)
         self._current = AdaptiveState(t, a_hat, b_hat, drive_a, drive_b)
-        phi_r, phi_u = polynomial_bound(a_hat, x), polynomial_bound(b_hat, x)
         xi = boundary_layer(self.alpha, self.beta, t)
-        T = continuous_vs_term(phi_r, e_s, xi) + continuous_vs_term(phi_u, e_s, xi)
+        T, phi_r, phi_u = _bounded_vs(e, ed, e_s, a_hat, b_hat, xi)
         return RobustPart(T, xi=xi, phi_r=phi_r, phi_u=phi_u, a_hat=a_hat.copy(), b_hat=b_hat.copy())
