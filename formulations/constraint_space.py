@@ -34,7 +34,7 @@ Choices made here, where the seed leaves room:
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import NamedTuple, cast
 
 import numpy as np
 import pinocchio as pin
@@ -81,7 +81,8 @@ def _inverse(A: NDArray[np.float64]) -> tuple[NDArray[np.float64], float]:
         row = 0.0
         for j in range(n):
             row += abs(A[i, j])
-        norm_a = max(norm_a, row)
+        if row > norm_a or row != row:  # a NaN row wins, as in NumPy's max
+            norm_a = row
     for c in range(n):
         p = c  # partial pivoting: the largest entry of column c at or below the diagonal
         for i in range(c + 1, n):
@@ -107,7 +108,8 @@ def _inverse(A: NDArray[np.float64]) -> tuple[NDArray[np.float64], float]:
         row = 0.0
         for j in range(n):
             row += abs(X[i, j])
-        norm_x = max(norm_x, row)
+        if row > norm_x or row != row:
+            norm_x = row
     return X, norm_a * norm_x
 
 
@@ -284,9 +286,10 @@ class SingleArmConstraintSpace:
         (a law that validated its state), and skips their validation.
         """
         model = self.assembly.model
-        if not checked:
-            q = as_vector(q, model.nq, "q")
-            v = as_vector(v, model.nv, "v")
+        if checked:
+            q, v = cast(NDArray[np.float64], q), cast(NDArray[np.float64], v)
+        else:
+            q, v = as_vector(q, model.nq, "q"), as_vector(v, model.nv, "v")
         pin.computeJointJacobiansTimeVariation(model, data, q, v)
         pin.forwardKinematics(model, data, q, v)
         pin.updateFramePlacements(model, data)

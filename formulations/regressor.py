@@ -77,6 +77,7 @@ All functions here work on copies: the caller's model is never modified.
 from __future__ import annotations
 
 from collections.abc import Mapping
+from typing import cast
 
 import numpy as np
 import pinocchio as pin
@@ -277,7 +278,7 @@ class SlotineLiRegressor:
         sizes (a law that validated them), and skips their validation.
         """
         if checked:
-            q_, qd_, qd_r_, qdd_r_ = q, qd, qd_r, qdd_r
+            q_, qd_, qd_r_, qdd_r_ = cast(tuple[NDArray[np.float64], ...], (q, qd, qd_r, qdd_r))
         else:
             q_, qd_, qd_r_, qdd_r_ = self._inputs(q, qd, qd_r, qdd_r)
         model, data, nv, nb = self.model, self.data, self.nv, self.nbodies

@@ -425,7 +425,7 @@ class ParameterAdaptation:
         leakage: Callable[[float, float, float], float],
     ) -> None:
         self.Gamma = spd_gain(Gamma, size, "Gamma")
-        self.Gamma_inv = np.linalg.inv(self.Gamma)
+        self.Gamma_inv: Matrix = np.asarray(np.linalg.inv(self.Gamma), dtype=np.float64)
         self.sigma0 = positive(sigma0, "sigma0")
         self.theta_bar = positive(theta_bar, "theta_bar")
         self.leakage = leakage
@@ -582,7 +582,7 @@ class HybridComputedTorque(_HybridLaw):
         super().reset()
         self.targets.reset()
 
-    def _evaluate(self, t: float, q: ArrayLike, v: ArrayLike, force: float) -> HybridSignals:
+    def _evaluate(self, t: float, q: Vector, v: Vector, force: float) -> HybridSignals:
         terms, err = self._measure(t, q, v)
         lam_d = self.lambda_d(t)
         tg = self.targets(t, err, np.array([force]), lam_d)  # eqs 30b-32, shared with SurfaceAccelerationLaw
@@ -779,7 +779,7 @@ class RobustAdaptiveHybrid(_AdaptiveHybridLaw):
         rho = float(np.linalg.eigvalsh(self.k)[0])
         return d / rho, d / (rho * float(np.min(self.k_a)))
 
-    def _evaluate(self, t: float, q: ArrayLike, v: ArrayLike, force: float) -> HybridSignals:
+    def _evaluate(self, t: float, q: Vector, v: Vector, force: float) -> HybridSignals:
         terms, err = self._measure(t, q, v)
         lam_d = float(self.lambda_d(t)[0])
         e_lam = force - lam_d
@@ -881,7 +881,7 @@ class AdaptiveHybridImpedance(_AdaptiveHybridLaw):
                 stacklevel=4,
             )
 
-    def _evaluate(self, t: float, q: ArrayLike, v: ArrayLike, force: float) -> HybridSignals:
+    def _evaluate(self, t: float, q: Vector, v: Vector, force: float) -> HybridSignals:
         terms, err = self._measure(t, q, v)
         self._check_gain_condition(terms.M_w)
         f_d = float(self.f_d(t)[0])
