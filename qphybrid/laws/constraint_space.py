@@ -144,6 +144,7 @@ Target = ArrayLike | Callable[[float], ArrayLike]
 
 #: (tangent position coordinates, angular coordinates) of each task size (see SingleArmConstraintSpace).
 _TASK_LAYOUT = {2: (1, 0), 3: (1, 1), 6: (2, 3)}
+_NO_ROTATION = np.eye(3)
 
 
 class GainConditionWarning(UserWarning):
@@ -474,7 +475,7 @@ class _HybridLaw(Law):
     def _measure(self, t: float, q: Vector, v: Vector) -> tuple[ConstraintSpaceTerms, TangentErrors]:
         """The constraint-space terms and tangent errors at ``(q, v)`` (validated by :meth:`step`)."""
         terms = self.space.terms(self.data, q, v, checked=True)
-        R = self.data.oMf[self.space.frame].rotation
+        R = self.data.oMf[self.space.frame].rotation if self.task.angular else _NO_ROTATION  # planar point: unused
         return terms, self.task.errors(t, terms.x_t, R, terms.xd_w[1:])
 
     @abstractmethod
@@ -483,10 +484,12 @@ class _HybridLaw(Law):
     def step(self, t: float, q: ArrayLike, v: ArrayLike, force: ForceInput) -> HybridSignals:
         """Evaluate the law at ``t``, state ``(q, v)`` and measured normal force; return (and keep) its signals."""
         t = check_time(t)
-        return self._step(t, as_vector(q, self.assembly.nq, "q"), as_vector(v, self.assembly.nv, "v"), force)
+        f = _scalar_force(force, "force")
+        return self._step(t, as_vector(q, self.assembly.nq, "q"), as_vector(v, self.assembly.nv, "v"), f)
 
-    def _step(self, t: float, q: Vector, v: Vector, force: ForceInput) -> HybridSignals:
-        rec = self._evaluate(t, q, v, _scalar_force(force, "force"))
+    def _step(self, t: float, q: Vector, v: Vector, force: float) -> HybridSignals:
+        """:meth:`step` on a checked time, state and force."""
+        rec = self._evaluate(t, q, v, force)
         if not np.isfinite(rec.tau).all():
             raise NonFiniteError(f"{type(self).__name__} produced a non-finite torque {rec.tau} at t={t}")
         self._last = rec
@@ -511,7 +514,8 @@ class _HybridLaw(Law):
     def update(self, t: float, m: StepContext, realization: str) -> Demand:
         """The law's torque ``T = J_w^T F`` at the measured state and normal force (the torque realization)."""
         force = m.surface_force(self.contact, type(self).__name__)
-        rec = self._step(check_time(t), m.q, m.v, force)  # the context's state is checked
+        t = check_time(t)
+        rec = self._step(t, m.q, m.v, _scalar_force(force, "force"))  # the context's state is checked
         return Demand(
             rec,
             tau=rec.tau,

@@ -330,6 +330,7 @@ class JointSpaceController(Law):
         return self._step(t, as_vector(q, self.nv, "q"), as_vector(qd, self.nv, "qd"))
 
     def _step(self, t: float, q: Vector, qd: Vector) -> LawSignals:
+        """:meth:`step` on a checked time and state."""
         rec = self._evaluate(t, q, qd)
         if not np.isfinite(rec.tau).all():
             raise NonFiniteError(f"{type(self).__name__} produced a non-finite torque {rec.tau} at t={t}")
