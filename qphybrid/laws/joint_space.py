@@ -370,7 +370,7 @@ class JointSpaceController(Law):
     def update(self, t: float, m: StepContext, realization: str) -> Demand:
         """The law's torque at the measured state: the QP's target ``tau*``."""
         rec = self._step(finite(t, "t"), m.q, m.v)  # the context's state is checked
-        estimate = None if rec.a_hat is None or rec.b_hat is None else np.r_[rec.a_hat, rec.b_hat]
+        estimate = None if rec.a_hat is None or rec.b_hat is None else np.concatenate((rec.a_hat, rec.b_hat))
         return Demand(rec, tau=rec.tau, error=rec.e, sliding=rec.e_s, estimate=estimate)
 
 
