@@ -48,6 +48,7 @@ from formulations.jit import kernel
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _TASK_ROWS = {2: np.array([0, 1]), 3: np.array([0, 1, 5]), 6: np.arange(6)}
 _COND_MAX = 1e12
+_Vector = NDArray[np.float64]
 
 
 def checked_inverse(J: NDArray[np.float64], name: str, q: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -287,7 +288,7 @@ class SingleArmConstraintSpace:
         """
         model = self.assembly.model
         if checked:
-            q, v = cast(NDArray[np.float64], q), cast(NDArray[np.float64], v)
+            q, v = cast(_Vector, q), cast(_Vector, v)
         else:
             q, v = as_vector(q, model.nq, "q"), as_vector(v, model.nv, "v")
         pin.computeJointJacobiansTimeVariation(model, data, q, v)

@@ -88,6 +88,7 @@ from formulations.errors import NotSPDError, ParameterError, UnknownNameError
 from formulations.jit import kernel
 
 N_BODY_PARAMETERS = 10
+_Vectors = tuple[NDArray[np.float64], ...]
 PARAMETER_NAMES = ("m", "mc_x", "mc_y", "mc_z", "I_xx", "I_xy", "I_yy", "I_xz", "I_yz", "I_zz")
 
 
@@ -278,7 +279,7 @@ class SlotineLiRegressor:
         sizes (a law that validated them), and skips their validation.
         """
         if checked:
-            q_, qd_, qd_r_, qdd_r_ = cast(tuple[NDArray[np.float64], ...], (q, qd, qd_r, qdd_r))
+            q_, qd_, qd_r_, qdd_r_ = cast(_Vectors, (q, qd, qd_r, qdd_r))
         else:
             q_, qd_, qd_r_, qdd_r_ = self._inputs(q, qd, qd_r, qdd_r)
         model, data, nv, nb = self.model, self.data, self.nv, self.nbodies
