@@ -41,6 +41,14 @@ def real_array(value: ArrayLike, name: str, what: str = "array") -> NDArray[np.f
 
 def as_vector(value: ArrayLike, size: int | None, name: str) -> NDArray[np.float64]:
     """Return ``value`` as a finite float vector of length ``size`` (any length if None)."""
+    if (
+        type(value) is np.ndarray
+        and value.dtype == np.float64
+        and value.ndim == 1
+        and (size is None or value.shape[0] == size)
+        and math.isfinite(value @ value)  # inf or NaN iff an entry is (or on overflow: then the full check)
+    ):
+        return value
     arr = real_array(value, name, "vector")
     if arr.ndim != 1 or (size is not None and arr.shape[0] != size):
         want = f"({size},)" if size is not None else "a 1-D vector"
