@@ -111,3 +111,24 @@ def test_basis_coordinates_refuse_a_rank_deficient_basis():
     S = np.zeros((6, 2))
     S[:, 0] = S[:, 1] = np.arange(6.0)  # two equal columns: S^T S is singular
     assert not _basis_coordinates(S, np.ones(6), np.zeros(2))
+
+
+def test_log3_is_pinocchios_from_zero_to_pi():
+    from qphybrid.laws.tasks import log3
+
+    rng = np.random.default_rng(3)
+    angles = [0.0, 1e-12, 1e-9, 1e-6, 1e-3, 0.5, 2.0, np.pi - 1e-2 - 1e-9, np.pi - 1e-2 + 1e-9, np.pi - 1e-7, np.pi]
+    out = np.empty(3)
+    for theta in angles + list(rng.uniform(0.0, np.pi, 50)):
+        for _ in range(20):
+            a = rng.normal(size=3)
+            a /= np.linalg.norm(a)
+            R = pin.exp3(a * theta)
+            log3(R, out)
+            ref = pin.log3(R)
+            if theta < np.pi - 1e-6:
+                np.testing.assert_allclose(out, ref, rtol=0, atol=1e-10)
+            else:  # at pi, w and -w are the same rotation
+                assert min(np.abs(out - ref).max(), np.abs(out + ref).max()) < 1e-10
+            np.testing.assert_allclose(pin.exp3(out), R, rtol=0, atol=1e-13)  # and it is a logarithm of R
+            assert np.linalg.norm(out) <= np.pi + 1e-12

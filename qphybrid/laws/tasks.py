@@ -314,12 +314,65 @@ class TangentTask:
         else:
             assert self.orientation is not None
             o = self.orientation(t)
-            logs = np.concatenate((pin.log3(R), pin.log3(R @ o.R.T)))  # x_t's and e_t's angular rows
-            _tangent_errors(positions, logs, True, p.q, p.qd, p.qdd, xd_t, o.omega, o.omega_dot, out)
+            _spatial_errors(positions, R, o.R, p.q, p.qd, p.qdd, xd_t, o.omega, o.omega_dot, out)
         return TangentErrors(out[0], out[1], out[2], out[3], out[4])
 
 
 _NONE = np.zeros(0)
+
+
+@kernel
+def log3(R: Matrix, out: Vector) -> None:
+    """The rotation vector ``log3(R)`` into ``out`` (compiled; Pinocchio's ``log3`` to round-off).
+
+    With ``vee(R - R^T) = 2 sin(theta) a`` and ``tr R = 1 + 2 cos(theta)``, ``theta = atan2(sin, cos)``
+    (accurate at both ends, unlike ``acos``) and ``log3 = theta / (2 sin theta) vee(R - R^T)``.  Within
+    0.01 of ``pi``, where ``vee(R - R^T)`` has lost its digits, the axis comes from the symmetric part
+    ``R + R^T = 2 cos(theta) I + 2 (1 - cos theta) a a^T``: its largest diagonal entry gives one
+    component, that column the others, and ``vee(R - R^T)`` the sign.
+    """
+    w0, w1, w2 = R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]
+    s = 0.5 * np.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+    c = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)
+    theta = np.arctan2(s, c)
+    if theta < np.pi - 1e-2:
+        f = 0.5 * theta / s if s > 0.0 else 0.5
+        out[0], out[1], out[2] = f * w0, f * w1, f * w2
+        return
+    c = max(c, -1.0)
+    i0 = 0
+    if R[1, 1] > R[i0, i0]:
+        i0 = 1
+    if R[2, 2] > R[i0, i0]:
+        i0 = 2
+    i1, i2 = (i0 + 1) % 3, (i0 + 2) % 3
+    a0 = np.sqrt(max((R[i0, i0] - c) / (1.0 - c), 0.0))
+    k = 0.5 / ((1.0 - c) * a0)
+    out[i0], out[i1], out[i2] = a0, (R[i1, i0] + R[i0, i1]) * k, (R[i2, i0] + R[i0, i2]) * k
+    norm = np.sqrt(out[0] * out[0] + out[1] * out[1] + out[2] * out[2])
+    scale = theta / norm if out[0] * w0 + out[1] * w1 + out[2] * w2 >= 0.0 else -theta / norm
+    for i in range(3):
+        out[i] *= scale
+
+
+@kernel
+def _spatial_errors(
+    positions: Vector,
+    R: Matrix,
+    R_d: Matrix,
+    q_d: Vector,
+    qd_d: Vector,
+    qdd_d: Vector,
+    xd_t: Vector,
+    omega_d: Vector,
+    omegadot_d: Vector,
+    out: Matrix,
+) -> None:
+    """:func:`_tangent_errors` of a spatial task: the angular rows ``log3(R)`` and ``log3(R R_d^T)`` (compiled)."""
+    logs = np.empty(6)
+    log3(R, logs[:3])
+    log3(R @ R_d.T, logs[3:])
+    _tangent_errors(positions, logs, True, q_d, qd_d, qdd_d, xd_t, omega_d, omegadot_d, out)
 
 
 @kernel
