@@ -21,6 +21,7 @@ Sign of the multipliers: see :mod:`formulations.dynamics`.
 
 from __future__ import annotations
 
+import ctypes
 import math
 from typing import NamedTuple
 
@@ -67,6 +68,200 @@ class RigidSurface(NamedTuple):
     plane: tuple[FloatArray, float] | None
 
 
+# ------------------------------------------------------------------ frame kinematics read from pin.Data's memory
+class JointMemory(NamedTuple):
+    """Views of a ``pin.Data``'s per-joint arrays, fixed for the life of the data (Pinocchio never reallocates them).
+
+    ``oMi`` and ``oMf``: one row per joint / frame, ``[R (column-major, 9); p (3)]``; ``v`` and ``a``: the joint
+    twists and spatial accelerations in the joint's frame, one row ``[linear; angular]`` per joint; ``J``: the
+    world joint Jacobians ``data.J`` (``6 x nv``, column-major).
+    """
+
+    oMi: FloatArray
+    oMf: FloatArray
+    v: FloatArray
+    a: FloatArray
+    J: FloatArray
+
+
+def _address(a: FloatArray) -> int:
+    return int(a.__array_interface__["data"][0])
+
+
+def _rows_view(first: FloatArray, n: int, width: int) -> FloatArray:
+    """``n x width`` doubles starting at ``first``'s memory (owned by the ``pin.Data``)."""
+    buf = (ctypes.c_double * (n * width)).from_address(_address(first))
+    return np.frombuffer(buf, dtype=np.float64).reshape(n, width)
+
+
+def joint_memory(data: pin.Data) -> JointMemory | None:
+    """:class:`JointMemory` of ``data``, or None when its memory is not laid out as expected (then the
+    Pinocchio calls are used).  Every row's address is checked against Pinocchio's own element views."""
+    if len(data.oMi) == 0 or len(data.oMf) == 0:
+        return None
+    oMi = _rows_view(data.oMi[0].rotation, len(data.oMi), 12)
+    oMf = _rows_view(data.oMf[0].rotation, len(data.oMf), 12)
+    v = _rows_view(data.v[0].linear, len(data.v), 6)
+    a = _rows_view(data.a[0].linear, len(data.a), 6)
+    for view, items in ((oMi, data.oMi), (oMf, data.oMf)):
+        for k, M in enumerate(items):
+            R = M.rotation
+            if not (
+                _address(R) == _address(view[k])
+                and R.strides == (8, 24)
+                and _address(M.translation) == _address(view[k, 9:])
+            ):
+                return None
+    for view, items in ((v, data.v), (a, data.a)):
+        for k, m in enumerate(items):
+            if not (_address(m.linear) == _address(view[k]) and _address(m.angular) == _address(view[k, 3:])):
+                return None
+    J = data.J
+    if J.shape[0] != 6 or _address(J) != _address(data.J):
+        return None
+    return JointMemory(oMi, oMf, v, a, J)
+
+
+class FrameTable:
+    """Frames whose kinematics one kernel call reads from :class:`JointMemory` (instead of one Pinocchio call each).
+
+    Row ``k`` of :attr:`jacobians` is frame ``frames[k]``'s ``LOCAL_WORLD_ALIGNED`` Jacobian, row ``k``
+    of :attr:`motions` its ``[classical acceleration at qdd = 0 (6); origin p (3); pdot (3)]``, the
+    numbers of ``pin.getFrameJacobian``, ``pin.getFrameClassicalAcceleration``, ``updateFramePlacement``
+    and ``getFrameVelocity`` (``LOCAL_WORLD_ALIGNED``) to round-off; :meth:`update` also writes
+    ``data.oMf`` of these frames, as those calls do.
+    """
+
+    def __init__(self, model: pin.Model, data: pin.Data, memory: JointMemory, frames: list[int]) -> None:
+        self.memory = memory
+        self.frames = list(dict.fromkeys(frames))
+        self.index = {f: k for k, f in enumerate(self.frames)}
+        nf, nv = len(self.frames), int(model.nv)
+        self.ids = np.zeros((nf, 2), dtype=np.intp)  # frame id, parent joint
+        self.local = np.zeros((nf, 12))  # jMf as [R (column-major); p]
+        self.support = np.zeros((nf, nv), dtype=np.bool_)  # the columns that move the frame's parent joint
+        parents = list(data.parents_fromRow)
+        for k, f in enumerate(self.frames):
+            fr = model.frames[f]
+            j = int(fr.parentJoint)
+            self.ids[k] = (f, j)
+            self.local[k, :9] = fr.placement.rotation.reshape(-1, order="F")
+            self.local[k, 9:] = fr.placement.translation
+            jm = model.joints[j]
+            if j > 0:
+                col = int(jm.idx_v) + int(jm.nv) - 1
+                while col >= 0:
+                    self.support[k, col] = True
+                    col = int(parents[col])
+        self.jacobians = np.zeros((nf, 6, nv))
+        self.motions = np.zeros((nf, 12))
+
+    def update(self, what: int) -> None:
+        """The Jacobians (``what & 1``: ``data.J``, ``data.oMi`` current) and the motions (``what & 2``:
+        also ``data.v``, ``data.a`` at ``qdd = 0``); the placements always."""
+        m = self.memory
+        _frame_kinematics(
+            m.J, m.oMi, m.v, m.a, m.oMf, self.ids, self.local, self.support, what, self.jacobians, self.motions
+        )
+
+
+@kernel
+def _frame_kinematics(
+    Jw: FloatArray,
+    oMi: FloatArray,
+    v: FloatArray,
+    a: FloatArray,
+    oMf: FloatArray,
+    ids: NDArray[np.intp],
+    local: FloatArray,
+    support: NDArray[np.bool_],
+    what: int,
+    jac: FloatArray,
+    motion: FloatArray,
+) -> None:
+    """Frame kinematics from the joints': ``oMf = oMi jMf``; on the parent joint's support columns the
+    ``LOCAL_WORLD_ALIGNED`` Jacobian ``[J_lin - [p]x J_ang; J_ang]`` of the world Jacobian (zero elsewhere);
+    with ``r`` the frame's offset in its joint (``v = [v_l; w]``, ``a = [a_l; alpha]`` there),
+    ``pdot = R (v_l + w x r)`` and the classical acceleration ``[R (a_l + alpha x r + w x (v_l + w x r)); R alpha]``
+    (``pin.getFrameClassicalAcceleration``, ``docs/conventions.md``), compiled."""
+    nv = Jw.shape[1]
+    for k in range(ids.shape[0]):
+        f, j = ids[k, 0], ids[k, 1]
+        R, L = oMi[j], local[k]
+        # oMf = oMi jMf (R column-major: R[r, c] = R[3 c + r])
+        for c in range(3):
+            for r in range(3):
+                oMf[f, 3 * c + r] = R[r] * L[3 * c] + R[3 + r] * L[3 * c + 1] + R[6 + r] * L[3 * c + 2]
+        for r in range(3):
+            oMf[f, 9 + r] = R[9 + r] + R[r] * L[9] + R[3 + r] * L[10] + R[6 + r] * L[11]
+        px, py, pz = oMf[f, 9], oMf[f, 10], oMf[f, 11]
+        out = motion[k]
+        out[6], out[7], out[8] = px, py, pz
+        if what & 1:
+            Jk, sup = jac[k], support[k]
+            for c in range(nv):
+                if sup[c]:
+                    wx, wy, wz = Jw[3, c], Jw[4, c], Jw[5, c]
+                    Jk[0, c] = Jw[0, c] - (py * wz - pz * wy)
+                    Jk[1, c] = Jw[1, c] - (pz * wx - px * wz)
+                    Jk[2, c] = Jw[2, c] - (px * wy - py * wx)
+                    Jk[3, c], Jk[4, c], Jk[5, c] = wx, wy, wz
+                else:
+                    for i in range(6):
+                        Jk[i, c] = 0.0
+        if what & 2:
+            rx, ry, rz = L[9], L[10], L[11]
+            vj, aj = v[j], a[j]
+            wx, wy, wz = vj[3], vj[4], vj[5]
+            # the frame origin's velocity and classical acceleration in the joint's axes
+            ux = vj[0] + (wy * rz - wz * ry)
+            uy = vj[1] + (wz * rx - wx * rz)
+            uz = vj[2] + (wx * ry - wy * rx)
+            bx, by, bz = aj[3], aj[4], aj[5]
+            ax = aj[0] + (by * rz - bz * ry) + (wy * uz - wz * uy)
+            ay = aj[1] + (bz * rx - bx * rz) + (wz * ux - wx * uz)
+            az = aj[2] + (bx * ry - by * rx) + (wx * uy - wy * ux)
+            for r in range(3):
+                out[r] = R[r] * ax + R[3 + r] * ay + R[6 + r] * az
+                out[3 + r] = R[r] * bx + R[3 + r] * by + R[6 + r] * bz
+                out[9 + r] = R[r] * ux + R[3 + r] * uy + R[6 + r] * uz
+
+
+@kernel
+def _fill_rows(
+    jac: FloatArray,
+    motion: FloatArray,
+    grasps: NDArray[np.intp],
+    planes: NDArray[np.intp],
+    normals: FloatArray,
+    what: int,
+    J: FloatArray,
+    drift: FloatArray,
+) -> None:
+    """The grasp and plane rows of :meth:`ConstraintKernel.rows` / :meth:`~ConstraintKernel.drift` from a
+    :class:`FrameTable`: a grasp's selected rows of ``J_a - J_b`` and ``a_a - a_b``
+    (``grasps[g] = [first row, frame a, frame b, n rows, selection (6)]``), a plane's ``n^T J_p`` and
+    ``n^T a`` (seed Part II eqs 15-16; ``planes[s] = [row, frame]``), compiled."""
+    nv = J.shape[1]
+    for g in range(grasps.shape[0]):
+        row0, ka, kb, n = grasps[g, 0], grasps[g, 1], grasps[g, 2], grasps[g, 3]
+        for i in range(n):
+            s = grasps[g, 4 + i]
+            if what & 1:
+                for c in range(nv):
+                    J[row0 + i, c] = jac[ka, s, c] - jac[kb, s, c]
+            if what & 2:
+                drift[row0 + i] = motion[ka, s] - motion[kb, s]
+    for s in range(planes.shape[0]):
+        row, k = planes[s, 0], planes[s, 1]
+        nx, ny, nz = normals[s, 0], normals[s, 1], normals[s, 2]
+        if what & 1:
+            for c in range(nv):
+                J[row, c] = nx * jac[k, 0, c] + ny * jac[k, 1, c] + nz * jac[k, 2, c]
+        if what & 2:
+            drift[row] = nx * motion[k, 0] + ny * motion[k, 1] + nz * motion[k, 2]
+
+
 class ConstraintKernel:
     """The stacked rigid constraints (layout of :attr:`Assembly.constraint_blocks`) read from one ``pin.Data``.
 
@@ -101,6 +296,22 @@ class ConstraintKernel:
         # grasp offsets, in constraint order: the object's CoM frame and each grasp point's frame
         self.object_frame = int(assembly.object_frame) if assembly.obj is not None else -1
         self.grasp_points = [g.frame_a for g in self.grasps]
+        self.curved = [s for s in self.rigid if s.plane is None]
+        # the compiled path: frame kinematics read from the data's memory (None: one Pinocchio call per frame)
+        memory = joint_memory(self.data)
+        self.table: FrameTable | None = None
+        if memory is not None:
+            frames = [f for g in self.grasps for f in (g.frame_a, g.frame_b)] + [s.frame for s in self.rigid]
+            self.table = FrameTable(model, self.data, memory, frames)
+            idx = self.table.index
+            self._grasp_table = np.zeros((len(self.grasps), 10), dtype=np.intp)
+            for i, g in enumerate(self.grasps):
+                sel = np.arange(6) if g.selection is None else g.selection
+                self._grasp_table[i, :4] = (g.rows.start, idx[g.frame_a], idx[g.frame_b], sel.size)
+                self._grasp_table[i, 4 : 4 + sel.size] = sel
+            planes = [s for s in self.rigid if s.plane is not None]
+            self._plane_table = np.array([(s.row, idx[s.frame]) for s in planes], dtype=np.intp).reshape(-1, 2)
+            self._normals = np.array([s.plane[0] for s in planes if s.plane is not None], dtype=float).reshape(-1, 3)
 
     def block_index(self, row: int) -> int:
         """The index of the constraint block holding stacked row ``row``."""
@@ -113,12 +324,15 @@ class ConstraintKernel:
         """Fill ``J_c`` (and ``Phi``) from ``data``: the joint Jacobians ``data.J`` and placements ``data.oMi``
         must be current (``computeJointJacobians``, or ``crba`` with ``Convention.WORLD``)."""
         model, data = self.model, self.data
-        for g in self.welds:
-            Ja = pin.getFrameJacobian(model, data, g.frame_a, LWA)
-            Jb = pin.getFrameJacobian(model, data, g.frame_b, LWA)
-            np.subtract(Ja, Jb, out=J[g.rows])
-        if self.has_rest:
-            self.rows_rest(J)
+        if self.table is not None:
+            self.fill_compiled(1, J, np.zeros(self.nc))
+        else:
+            for g in self.welds:
+                Ja = pin.getFrameJacobian(model, data, g.frame_a, LWA)
+                Jb = pin.getFrameJacobian(model, data, g.frame_b, LWA)
+                np.subtract(Ja, Jb, out=J[g.rows])
+            if self.has_rest:
+                self.rows_rest(J)
         if phi is not None:
             self.residual(phi)
 
@@ -132,10 +346,29 @@ class ConstraintKernel:
         for s in self.rigid:
             if s.plane is not None:  # a constant normal: no placement needed
                 _normal_row(s.plane[0], pin.getFrameJacobian(model, data, s.frame, LWA), J[s.row])
-                continue
+        self._rows_curved(J)
+
+    def _rows_curved(self, J: FloatArray) -> None:
+        """The rows ``n(p)^T J_p`` of the curved rigid surfaces."""
+        model, data = self.model, self.data
+        for s in self.curved:
             p = pin.updateFramePlacement(model, data, s.frame).translation
             n = s.surface.normal(p)
             _normal_row(n, pin.getFrameJacobian(model, data, s.frame, LWA), J[s.row])
+
+    def fill_compiled(self, what: int, J: FloatArray, drift: FloatArray) -> None:
+        """The compiled path of :meth:`rows` (``what & 1``, into ``J``) and :meth:`drift` (``what & 2``, into
+        ``drift``): one :class:`FrameTable` update and one kernel for the grasps and planes, then the curved
+        surfaces (needs :attr:`table`)."""
+        table = self.table
+        assert table is not None  # internal: callers test it
+        table.update(what)
+        _fill_rows(table.jacobians, table.motions, self._grasp_table, self._plane_table, self._normals, what, J, drift)
+        if self.curved:
+            if what & 1:
+                self._rows_curved(J)
+            if what & 2:
+                self._drift_curved(drift)
 
     def bind(self, J: FloatArray, drift: FloatArray) -> BoundRows:
         """:meth:`rows` and :meth:`drift` into the fixed buffers ``J`` and ``drift``, views prebound."""
@@ -197,6 +430,9 @@ class ConstraintKernel:
     def drift(self, drift: FloatArray) -> None:
         """``J_c' qd`` from the frame accelerations at ``qdd = 0`` (needs ``forwardKinematics(q, v, 0)``)."""
         model, data = self.model, self.data
+        if self.table is not None:
+            self.fill_compiled(2, np.zeros((self.nc, self.nv)), drift)
+            return
         for g in self.welds:
             aa = pin.getFrameClassicalAcceleration(model, data, g.frame_a, LWA).vector
             ab = pin.getFrameClassicalAcceleration(model, data, g.frame_b, LWA).vector
@@ -215,7 +451,13 @@ class ConstraintKernel:
         for s in self.rigid:
             if s.plane is not None:
                 drift[s.row] = _linear_dot(s.plane[0], acc_of(model, data, s.frame, LWA).vector)
-                continue
+        self._drift_curved(drift)
+
+    def _drift_curved(self, drift: FloatArray) -> None:
+        """The normal drifts of the curved rigid surfaces, with their curvature term."""
+        model, data = self.model, self.data
+        acc_of = pin.getFrameClassicalAcceleration
+        for s in self.curved:
             acc = acc_of(model, data, s.frame, LWA).linear
             p = pin.updateFramePlacement(model, data, s.frame).translation
             pdot = pin.getFrameVelocity(model, data, s.frame, LWA).linear
@@ -286,12 +528,18 @@ class BoundRows:
 
     def fill(self) -> None:
         """Both buffers at the current kinematics (world joint Jacobians, velocities, accelerations at 0)."""
+        if self._cs.table is not None:
+            self._cs.fill_compiled(3, self._J, self._drift)
+            return
         self.fill_J()
         self.fill_drift()
 
     def fill_J(self) -> None:
         """``J_c`` at the current world joint Jacobians and placements."""
         cs = self._cs
+        if cs.table is not None:
+            cs.fill_compiled(1, self._J, self._drift)
+            return
         model, data = cs.model, cs.data
         jac = pin.getFrameJacobian
         for fa, fb, Jg, _ in self._welds:
@@ -302,6 +550,9 @@ class BoundRows:
     def fill_drift(self) -> None:
         """``J_c' qd`` at the current velocities and accelerations at ``qdd = 0``."""
         cs = self._cs
+        if cs.table is not None:
+            cs.fill_compiled(2, self._J, self._drift)
+            return
         model, data = cs.model, cs.data
         acc = pin.getFrameClassicalAcceleration
         for fa, fb, _, dg in self._welds:
@@ -310,4 +561,14 @@ class BoundRows:
             cs.drift_rest(self._drift)
 
 
-__all__ = ["LWA", "BoundRows", "ConstraintKernel", "ConstraintRows", "Grasp", "RigidSurface"]
+__all__ = [
+    "LWA",
+    "BoundRows",
+    "ConstraintKernel",
+    "ConstraintRows",
+    "FrameTable",
+    "Grasp",
+    "JointMemory",
+    "RigidSurface",
+    "joint_memory",
+]
