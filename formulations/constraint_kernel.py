@@ -300,7 +300,7 @@ class ConstraintKernel:
         # the compiled path: frame kinematics read from the data's memory (None: one Pinocchio call per frame)
         memory = joint_memory(self.data)
         self.table: FrameTable | None = None
-        if memory is not None:
+        if memory is not None and not len(model.mimicking_joints):  # a mimic joint's columns: Pinocchio's calls
             frames = [f for g in self.grasps for f in (g.frame_a, g.frame_b)] + [s.frame for s in self.rigid]
             self.table = FrameTable(model, self.data, memory, frames)
             idx = self.table.index
