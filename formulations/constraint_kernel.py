@@ -166,6 +166,32 @@ class FrameTable:
 
 
 @kernel
+def _place(R: FloatArray, L: FloatArray, out: FloatArray) -> None:
+    """``oMf = oMi jMf`` for rows ``[R (column-major: R[r, c] = R[3 c + r]); p]``, compiled."""
+    for c in range(3):
+        for r in range(3):
+            out[3 * c + r] = R[r] * L[3 * c] + R[3 + r] * L[3 * c + 1] + R[6 + r] * L[3 * c + 2]
+    for r in range(3):
+        out[9 + r] = R[9 + r] + R[r] * L[9] + R[3 + r] * L[10] + R[6 + r] * L[11]
+
+
+@kernel
+def _offsets(
+    oMi: FloatArray, oMf: FloatArray, ids: NDArray[np.intp], local: FloatArray, which: NDArray[np.intp], out: FloatArray
+) -> None:
+    """``r_i = p_i - p_c`` (seed Part III eq 9) from ``oMf = oMi jMf`` of the frames ``ids`` (written too):
+    ``p_c`` the origin of frame row ``which[0]``, ``p_i`` of row ``which[i + 1]`` (its first ``out.shape[1]``
+    components), compiled."""
+    for k in range(ids.shape[0]):
+        _place(oMi[ids[k, 1]], local[k], oMf[ids[k, 0]])
+    c = oMf[ids[which[0], 0]]
+    for i in range(out.shape[0]):
+        p = oMf[ids[which[i + 1], 0]]
+        for r in range(out.shape[1]):
+            out[i, r] = p[9 + r] - c[9 + r]
+
+
+@kernel
 def _frame_kinematics(
     Jw: FloatArray,
     oMi: FloatArray,
@@ -188,12 +214,7 @@ def _frame_kinematics(
     for k in range(ids.shape[0]):
         f, j = ids[k, 0], ids[k, 1]
         R, L = oMi[j], local[k]
-        # oMf = oMi jMf (R column-major: R[r, c] = R[3 c + r])
-        for c in range(3):
-            for r in range(3):
-                oMf[f, 3 * c + r] = R[r] * L[3 * c] + R[3 + r] * L[3 * c + 1] + R[6 + r] * L[3 * c + 2]
-        for r in range(3):
-            oMf[f, 9 + r] = R[9 + r] + R[r] * L[9] + R[3 + r] * L[10] + R[6 + r] * L[11]
+        _place(R, L, oMf[f])
         px, py, pz = oMf[f, 9], oMf[f, 10], oMf[f, 11]
         out = motion[k]
         out[6], out[7], out[8] = px, py, pz
@@ -312,6 +333,11 @@ class ConstraintKernel:
             planes = [s for s in self.rigid if s.plane is not None]
             self._plane_table = np.array([(s.row, idx[s.frame]) for s in planes], dtype=np.intp).reshape(-1, 2)
             self._normals = np.array([s.plane[0] for s in planes if s.plane is not None], dtype=float).reshape(-1, 3)
+            if self.grasp_points:  # the object's CoM frame first, then the grasp points
+                self._places = FrameTable(model, self.data, memory, [self.object_frame, *self.grasp_points])
+                self._place_rows = np.array(
+                    [self._places.index[f] for f in (self.object_frame, *self.grasp_points)], dtype=np.intp
+                )
 
     def block_index(self, row: int) -> int:
         """The index of the constraint block holding stacked row ``row``."""
@@ -474,6 +500,11 @@ class ConstraintKernel:
         d = 2 if self.planar else 3
         if not self.grasp_points:
             return np.zeros((0, d))
+        if self.table is not None:
+            places, m = self._places, self._places.memory
+            r = np.empty((len(self.grasp_points), d))
+            _offsets(m.oMi, m.oMf, places.ids, places.local, self._place_rows, r)
+            return r
         model, data = self.model, self.data
         place = pin.updateFramePlacement
         p_c = place(model, data, self.object_frame).translation

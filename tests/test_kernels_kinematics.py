@@ -20,7 +20,7 @@ from formulations.arms import panda7, planar_two_link, spatial_arm
 from formulations.assembly import Arm, Assembly, Contact, Grasp, RigidObject
 from formulations.constraint_kernel import LWA, ConstraintKernel, FrameTable, joint_memory
 from formulations.surfaces import Plane, Sphere
-from sim.scenes import two_arms_box, two_arms_box_on_table
+from sim.scenes import three_arms_object, two_arms_box, two_arms_box_on_table
 
 RNG = np.random.default_rng(11)
 WORLD = pin.Convention.WORLD
@@ -255,3 +255,39 @@ def test_a_model_with_mimic_joints_keeps_pinocchios_calls():
     J_ref, drift_ref = _reference_rows(asm, data, kernel)
     np.testing.assert_allclose(terms.J, J_ref, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(terms.drift, drift_ref, rtol=1e-10, atol=1e-11)
+
+
+@pytest.mark.parametrize(
+    "make",
+    [two_arms_box_on_table, lambda: _planar_pair("point"), lambda: _planar_pair("weld"), _mixed_box, three_arms_object],
+    ids=["box on a table", "planar points", "planar welds", "weld and point", "three arms"],
+)
+def test_compiled_grasp_offsets_match_the_frame_placements(make):
+    asm = make()
+    model = asm.model
+    kernel = ConstraintKernel(asm)
+    assert kernel.table is not None
+    d = 2 if asm.planar else 3
+    for _ in range(3):
+        q, _v = _state(model)
+        pin.forwardKinematics(model, kernel.data, q)  # any pass that leaves the joint placements
+        r = kernel.grasp_offsets()
+        data = model.createData()
+        pin.framesForwardKinematics(model, data, q)
+        p_c = data.oMf[asm.object_frame].translation
+        expected = np.array(
+            [data.oMf[b.frame_a].translation - p_c for b in asm.constraint_blocks if b.kind != "surface"]
+        )
+        assert r.shape == (len(asm.grasps), d)
+        np.testing.assert_allclose(r, expected[:, :d], rtol=1e-12, atol=1e-13)
+        for b in asm.constraint_blocks:  # data.oMf of the frames read is current, as updateFramePlacement leaves it
+            if b.kind != "surface":
+                np.testing.assert_allclose(
+                    kernel.data.oMf[b.frame_a].homogeneous, data.oMf[b.frame_a].homogeneous, atol=1e-13
+                )
+
+
+def test_grasp_offsets_without_grasps_are_empty():
+    asm = ASSEMBLIES["one arm on a sphere"]()
+    kernel = ConstraintKernel(asm)
+    assert kernel.grasp_offsets().shape == (0, 3)
