@@ -234,13 +234,38 @@ class StepContext:
         """The twist of ``frame`` (world axes, at its origin)."""
         return pin.getFrameVelocity(self.model, self.data, frame, LWA)
 
+    def _table_row(self, frame: int) -> int:
+        """The row of ``frame`` in the constraint kernel's frame table (computed in :meth:`update`), or -1."""
+        table = self.kernel.table
+        return -1 if table is None or not self.nc else table.index.get(frame, -1)
+
+    def frame_motion(self, frame: int) -> tuple[Array, Array]:
+        """``frame``'s ``LOCAL_WORLD_ALIGNED`` Jacobian and classical acceleration ``[a; alpha]`` at ``qdd = 0``.
+
+        A constraint frame's are those the step's constraint rows were read from (views, valid for
+        this step); any other frame's come from Pinocchio (which also updates ``data.oMf[frame]``).
+        """
+        k = self._table_row(frame)
+        if k >= 0:
+            table = self.kernel.table
+            assert table is not None  # k >= 0
+            return table.jacobians[k], table.motions[k, :6]
+        return self.frame_jacobian(frame), self.frame_acceleration(frame)
+
     def surface_point(self, frame: int, surface: Surface) -> tuple[Array, Array, SurfacePoint]:
         """``(p, pdot, surface.evaluate(p, pdot))`` of ``frame``'s origin on ``surface``, once per step."""
         key = ("surface", frame, id(surface))
         hit: tuple[Array, Array, SurfacePoint] | None = self._cache.get(key)
         if hit is None:
-            p = pin.updateFramePlacement(self.model, self.data, frame).translation
-            pdot = pin.getFrameVelocity(self.model, self.data, frame, LWA).linear
+            k = self._table_row(frame)
+            if k >= 0:  # a constraint frame: its origin and velocity from the step's frame table
+                table = self.kernel.table
+                assert table is not None  # k >= 0
+                m = table.motions[k, 6:].copy()
+                p, pdot = m[:3], m[3:]
+            else:
+                p = pin.updateFramePlacement(self.model, self.data, frame).translation
+                pdot = pin.getFrameVelocity(self.model, self.data, frame, LWA).linear
             hit = self._cache[key] = (p, pdot, surface.evaluate(p, pdot))
         return hit
 

@@ -20,6 +20,8 @@ from formulations.arms import panda7, planar_two_link, spatial_arm
 from formulations.assembly import Arm, Assembly, Contact, Grasp, RigidObject
 from formulations.constraint_kernel import LWA, ConstraintKernel, FrameTable, joint_memory
 from formulations.surfaces import Plane, Sphere
+from qphybrid.context import StepContext
+from qphybrid.laws.tangent import SURFACE_TASKS, SurfaceTangentTask, _tangent_task_rows
 from sim.scenes import three_arms_object, two_arms_box, two_arms_box_on_table
 
 RNG = np.random.default_rng(11)
@@ -291,3 +293,94 @@ def test_grasp_offsets_without_grasps_are_empty():
     asm = ASSEMBLIES["one arm on a sphere"]()
     kernel = ConstraintKernel(asm)
     assert kernel.grasp_offsets().shape == (0, 3)
+
+
+# ----------------------------------------------------------------------------------------- the step's frames
+def _context(asm):
+    ctx = StepContext(asm)
+    q, v = _state(asm.model)
+    ctx.update(q, v)
+    data = asm.model.createData()
+    pin.computeAllTerms(asm.model, data, q, v)
+    return ctx, data
+
+
+@pytest.mark.parametrize("name", ["two arms, box on a table", "weld, point, plane, sphere", "one arm on a sphere"])
+def test_step_context_frames_match_pinocchio(name):
+    asm = ASSEMBLIES[name]()
+    model = asm.model
+    ctx, data = _context(asm)
+    blocks = list(asm.constraint_blocks)
+    constraint_frames = {b.frame_a for b in blocks} | {b.frame_b for b in blocks if b.frame_b >= 0}
+    other = next(f for f in range(1, model.nframes) if f not in constraint_frames)
+    for f in [*sorted(constraint_frames), other]:
+        J6, acc = ctx.frame_motion(f)
+        np.testing.assert_allclose(J6, pin.getFrameJacobian(model, data, f, LWA), rtol=1e-12, atol=1e-12)
+        acc_ref = pin.getFrameClassicalAcceleration(model, data, f, LWA).vector
+        np.testing.assert_allclose(acc, acc_ref, rtol=1e-11, atol=1e-11)
+    held = []
+    for b in blocks:
+        if b.kind == "surface":
+            s = asm.contacts[b.entry].surface
+            p, pdot, sp = ctx.surface_point(b.frame_a, s)
+            p_ref = pin.updateFramePlacement(model, data, b.frame_a).translation
+            pdot_ref = pin.getFrameVelocity(model, data, b.frame_a, LWA).linear
+            np.testing.assert_allclose(p, p_ref, rtol=1e-12, atol=1e-13)
+            np.testing.assert_allclose(pdot, pdot_ref, rtol=1e-12, atol=1e-12)
+            assert sp.value == pytest.approx(s.value(p_ref), rel=1e-12, abs=1e-12)
+            held.append((p, pdot, p.copy(), pdot.copy()))
+    # the step's values do not move when the next step's kinematics overwrite the tables
+    ctx.update(*_state(model))
+    for p, pdot, p0, pdot0 in held:
+        np.testing.assert_array_equal(p, p0)
+        np.testing.assert_array_equal(pdot, pdot0)
+
+
+@pytest.mark.parametrize("dim,n_positions,nv", [(1, 1, 4), (2, 1, 7), (5, 2, 20), (3, 0, 6), (2, 2, 0)])
+@pytest.mark.parametrize("fortran", [False, True])
+def test_tangent_task_rows_match_numpy(dim, n_positions, nv, fortran):
+    T = RNG.normal(size=(dim, 6))
+    J6 = RNG.normal(size=(6, nv))
+    if fortran:
+        J6 = np.asfortranarray(J6)  # Pinocchio's layout
+    acc = RNG.normal(size=6)
+    tangent_drift = RNG.normal(size=max(n_positions, 1) + 1)
+    target = RNG.normal(size=dim)
+    J = np.full((dim, nv), np.nan)
+    b = np.full(dim, np.nan)
+    _tangent_task_rows(T, J6, acc, tangent_drift, n_positions, target, J, b)
+    drift = T @ acc
+    drift[:n_positions] += tangent_drift[:n_positions]  # d/dt(J_t) pdot on the position rows
+    np.testing.assert_allclose(J, T @ J6, rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(b, target - drift, rtol=1e-13, atol=1e-13)
+
+
+@pytest.mark.parametrize("layout", ["spatial pose", "planar point", "planar pose"])
+@pytest.mark.parametrize(
+    "surface", [Plane([0.1, 0.2, 1.0], 0.3), Sphere([0.4, 0.1, 0.2], 0.5)], ids=["plane", "sphere"]
+)
+def test_surface_tangent_task_rows_match_seed_part_ii_eqs_10_11(layout, surface):
+    asm = ASSEMBLIES["two arms, box on a table"]()
+    model = asm.model
+    ctx, data = _context(asm)
+    lay = SURFACE_TASKS[layout]
+    target = RNG.normal(size=lay.dim)
+    for frame in ("contact0", "left/link4"):  # a constraint frame (the table's), another one (Pinocchio's)
+        rows = SurfaceTangentTask(frame, surface, lay, target).evaluate(ctx)
+        f = model.getFrameId(frame)
+        p = pin.updateFramePlacement(model, data, f).translation.copy()
+        pdot = pin.getFrameVelocity(model, data, f, LWA).linear
+        sp = surface.evaluate(p, pdot)
+        k = lay.n_positions
+        T = np.zeros((lay.dim, 6))  # xd_t = T [pdot; omega]
+        cols = slice(0, 2) if lay.planar else slice(0, 3)
+        T[:k, cols] = sp.tangent_jacobian[:k, cols]
+        if lay.angular == 1:
+            T[k, 5] = 1.0
+        elif lay.angular == 3:
+            T[k:, 3:] = np.eye(3)
+        J6 = pin.getFrameJacobian(model, data, f, LWA)
+        acc = pin.getFrameClassicalAcceleration(model, data, f, LWA).vector
+        drift = T @ acc + np.r_[sp.tangent_drift[:k], np.zeros(lay.dim - k)]
+        np.testing.assert_allclose(rows.J, T @ J6, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(rows.b, target - drift, rtol=1e-10, atol=1e-11)

@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 from formulations._checks import as_vector
 from formulations.assembly import Assembly
 from formulations.errors import ParameterError, UnknownNameError
+from formulations.jit import kernel
 from formulations.surfaces import Surface
 from qphybrid.context import StepContext
 from qphybrid.laws.tasks import TangentErrors, TangentTask
@@ -112,6 +113,28 @@ def _tangent_rows(layout: TaskLayout, sp_jacobian: Matrix) -> Matrix:
     return T
 
 
+@kernel
+def _tangent_task_rows(
+    T: Matrix, J6: Matrix, acc: Vector, tangent_drift: Vector, n_positions: int, target: Vector, J: Matrix, b: Vector
+) -> None:
+    """``J = T J6`` and ``b = target - (T acc + [d/dt(J_t) pdot; 0])``: the rows of
+    :class:`SurfaceTangentTask` (seed Part II eqs 10-11, 25), ``d/dt(J_t) pdot`` on the first ``n_positions``
+    rows only, compiled."""
+    nv = J.shape[1]
+    for i in range(J.shape[0]):
+        s = 0.0
+        for r in range(6):
+            s += T[i, r] * acc[r]
+        if i < n_positions:
+            s += tangent_drift[i]
+        b[i] = target[i] - s
+        for c in range(nv):
+            s = 0.0
+            for r in range(6):
+                s += T[i, r] * J6[r, c]
+            J[i, c] = s
+
+
 @dataclass(frozen=True, eq=False)
 class SurfaceTangentTask(AccelerationTask):
     """The tangent acceleration of a point on a surface: ``T (J qdd + J' qd) + T' pdot = target``.
@@ -153,10 +176,9 @@ class SurfaceTangentTask(AccelerationTask):
 
     def evaluate(self, ctx: TaskContext) -> TaskRows:
         """The task's rows at the state of ``ctx`` (frame Jacobian, classical drift, surface curvature)."""
-        model, data = ctx.model, ctx.data
+        model = ctx.model
         fid = ctx.frame_id(self.frame)
-        J6 = pin.getFrameJacobian(model, data, fid, LWA)
-        acc = pin.getFrameClassicalAcceleration(model, data, fid, LWA).vector
+        J6, acc = ctx.frame_motion(fid)  # a rigid contact's: read once per step with the constraint rows
         _, _, sp = ctx.surface_point(fid, self.surface)
         Tj = sp.tangent_jacobian
         assert Tj is not None and sp.tangent_drift is not None  # has_tangent checked
@@ -168,14 +190,15 @@ class SurfaceTangentTask(AccelerationTask):
             if hit is None or hit[0] is not Tj:
                 hit = ctx.constants[key] = (Tj, _tangent_rows(self.layout, Tj))
             T = hit[1]
-        drift = T @ acc
-        drift[: self.layout.n_positions] += sp.tangent_drift[: self.layout.n_positions]  # d/dt(J_t) pdot
+        dim = self.layout.dim
+        J, b = np.empty((dim, J6.shape[1])), np.empty(dim)
+        _tangent_task_rows(T, J6, acc, sp.tangent_drift, self.layout.n_positions, self.target, J, b)
         object_only = ctx.constants.get(("object only", fid))
         if object_only is None:
             parent = model.frames[fid].parentJoint
             object_only = bool(ctx.object_root and parent == ctx.assembly.object_joint)
             ctx.constants[("object only", fid)] = object_only
-        return TaskRows(T @ J6, self.target - drift, None, object_only)
+        return TaskRows(J, b, None, object_only)
 
 
 def tangent_measurement(
