@@ -16,6 +16,13 @@ on a ``pin.Data`` whose kinematics are current and never checks its inputs:
 - the grasp offsets ``r_i = p_i - p_c`` from the object's CoM to each grasp point
   (seed Part III eq 9; ``docs/conventions.md``).
 
+The frames' Jacobians, drifts and placements are read in one compiled pass
+(:class:`FrameTable`) from the joint quantities Pinocchio keeps in ``data``
+(:func:`joint_memory`: ``data.J``, ``oMi``, ``v``, ``a``), with the numbers of
+``pin.getFrameJacobian`` / ``getFrameClassicalAcceleration`` / ``updateFramePlacement``
+to round-off; a model with mimic joints, or a ``data`` laid out otherwise, keeps
+those calls.
+
 Sign of the multipliers: see :mod:`formulations.dynamics`.
 """
 
@@ -74,7 +81,8 @@ class JointMemory(NamedTuple):
 
     ``oMi`` and ``oMf``: one row per joint / frame, ``[R (column-major, 9); p (3)]``; ``v`` and ``a``: the joint
     twists and spatial accelerations in the joint's frame, one row ``[linear; angular]`` per joint; ``J``: the
-    world joint Jacobians ``data.J`` (``6 x nv``, column-major).
+    world joint Jacobians ``data.J`` (``6 x nv``, column-major).  ``data`` is the owner of that memory, held
+    here so that it outlives the views (keep the tuple, not a view alone).
     """
 
     oMi: FloatArray
@@ -82,6 +90,7 @@ class JointMemory(NamedTuple):
     v: FloatArray
     a: FloatArray
     J: FloatArray
+    data: pin.Data
 
 
 def _address(a: FloatArray) -> int:
@@ -91,7 +100,7 @@ def _address(a: FloatArray) -> int:
 def _rows_view(first: FloatArray, n: int, width: int) -> FloatArray:
     """``n x width`` doubles starting at ``first``'s memory (owned by the ``pin.Data``)."""
     buf = (ctypes.c_double * (n * width)).from_address(_address(first))
-    return np.frombuffer(buf, dtype=np.float64).reshape(n, width)
+    return np.frombuffer(memoryview(buf), dtype=np.float64).reshape(n, width)
 
 
 def joint_memory(data: pin.Data) -> JointMemory | None:
@@ -119,7 +128,7 @@ def joint_memory(data: pin.Data) -> JointMemory | None:
     J = data.J
     if J.shape[0] != 6 or _address(J) != _address(data.J):
         return None
-    return JointMemory(oMi, oMf, v, a, J)
+    return JointMemory(oMi, oMf, v, a, J, data)
 
 
 class FrameTable:
@@ -546,9 +555,10 @@ class BoundRows:
 
     :meth:`fill_J` is :meth:`ConstraintKernel.rows` (without ``Phi``),
     :meth:`fill_drift` is :meth:`ConstraintKernel.drift` (same numbers) and
-    :meth:`fill` both in one loop over the welds: per weld, two
-    ``getFrameJacobian`` and two ``getFrameClassicalAcceleration`` calls and
-    two subtractions into views.
+    :meth:`fill` both: one :class:`FrameTable` update and one kernel for the
+    grasp and plane rows (:meth:`ConstraintKernel.fill_compiled`), or without a
+    table, per weld two ``getFrameJacobian`` and two
+    ``getFrameClassicalAcceleration`` calls and two subtractions into views.
     """
 
     __slots__ = ("_J", "_cs", "_drift", "_welds")
