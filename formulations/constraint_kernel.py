@@ -327,26 +327,44 @@ class ConstraintKernel:
         self.object_frame = int(assembly.object_frame) if assembly.obj is not None else -1
         self.grasp_points = [g.frame_a for g in self.grasps]
         self.curved = [s for s in self.rigid if s.plane is None]
-        # the compiled path: frame kinematics read from the data's memory (None: one Pinocchio call per frame)
-        memory = joint_memory(self.data)
         self.table: FrameTable | None = None
-        if memory is not None and not len(model.mimicking_joints):  # a mimic joint's columns: Pinocchio's calls
-            frames = [f for g in self.grasps for f in (g.frame_a, g.frame_b)] + [s.frame for s in self.rigid]
-            self.table = FrameTable(model, self.data, memory, frames)
-            idx = self.table.index
-            self._grasp_table = np.zeros((len(self.grasps), 10), dtype=np.intp)
-            for i, g in enumerate(self.grasps):
-                sel = np.arange(6) if g.selection is None else g.selection
-                self._grasp_table[i, :4] = (g.rows.start, idx[g.frame_a], idx[g.frame_b], sel.size)
-                self._grasp_table[i, 4 : 4 + sel.size] = sel
-            planes = [s for s in self.rigid if s.plane is not None]
-            self._plane_table = np.array([(s.row, idx[s.frame]) for s in planes], dtype=np.intp).reshape(-1, 2)
-            self._normals = np.array([s.plane[0] for s in planes if s.plane is not None], dtype=float).reshape(-1, 3)
-            if self.grasp_points:  # the object's CoM frame first, then the grasp points
-                self._places = FrameTable(model, self.data, memory, [self.object_frame, *self.grasp_points])
-                self._place_rows = np.array(
-                    [self._places.index[f] for f in (self.object_frame, *self.grasp_points)], dtype=np.intp
-                )
+        self._bind_memory()
+
+    def _bind_memory(self) -> None:
+        """The compiled path: frame kinematics read from the data's memory (:attr:`table` None: one Pinocchio
+        call per frame, for a model with mimic joints or a data laid out otherwise)."""
+        model = self.model
+        memory = joint_memory(self.data)
+        self.table = None
+        if memory is None or len(model.mimicking_joints):  # a mimic joint has no columns of its own
+            return
+        frames = [f for g in self.grasps for f in (g.frame_a, g.frame_b)] + [s.frame for s in self.rigid]
+        self.table = FrameTable(model, self.data, memory, frames)
+        idx = self.table.index
+        self._grasp_table = np.zeros((len(self.grasps), 10), dtype=np.intp)
+        for i, g in enumerate(self.grasps):
+            sel = np.arange(6) if g.selection is None else g.selection
+            self._grasp_table[i, :4] = (g.rows.start, idx[g.frame_a], idx[g.frame_b], sel.size)
+            self._grasp_table[i, 4 : 4 + sel.size] = sel
+        planes = [s for s in self.rigid if s.plane is not None]
+        self._plane_table = np.array([(s.row, idx[s.frame]) for s in planes], dtype=np.intp).reshape(-1, 2)
+        self._normals = np.array([s.plane[0] for s in planes if s.plane is not None], dtype=float).reshape(-1, 3)
+        if self.grasp_points:  # the object's CoM frame first, then the grasp points
+            self._places = FrameTable(model, self.data, memory, [self.object_frame, *self.grasp_points])
+            self._place_rows = np.array(
+                [self._places.index[f] for f in (self.object_frame, *self.grasp_points)], dtype=np.intp
+            )
+
+    def __getstate__(self) -> dict[str, object]:
+        """A copy (or pickle) keeps no views of this data's memory: :meth:`__setstate__` binds the copy's."""
+        state = self.__dict__.copy()
+        for key in ("table", "_places"):
+            state.pop(key, None)
+        return state
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        self.__dict__.update(state)
+        self._bind_memory()
 
     def block_index(self, row: int) -> int:
         """The index of the constraint block holding stacked row ``row``."""

@@ -12,6 +12,9 @@ surfaces, planar and spatial.
 
 from __future__ import annotations
 
+import copy
+import pickle
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -384,3 +387,22 @@ def test_surface_tangent_task_rows_match_seed_part_ii_eqs_10_11(layout, surface)
         drift = T @ acc + np.r_[sp.tangent_drift[:k], np.zeros(lay.dim - k)]
         np.testing.assert_allclose(rows.J, T @ J6, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(rows.b, target - drift, rtol=1e-10, atol=1e-11)
+
+
+@pytest.mark.parametrize(
+    "copy_of", [copy.deepcopy, lambda k: pickle.loads(pickle.dumps(k))], ids=["deepcopy", "pickle"]
+)
+def test_a_copied_kernel_reads_its_own_data(copy_of):
+    asm = two_arms_box_on_table()
+    kernel = ConstraintKernel(asm)
+    twin = copy_of(kernel)
+    assert twin.table is not None and twin.data is not kernel.data
+    q, v = _state(asm.model)
+    terms = twin.at(q, v)
+    data = asm.model.createData()
+    pin.forwardKinematics(asm.model, data, q, v, np.zeros(asm.model.nv))
+    pin.computeJointJacobians(asm.model, data)
+    J_ref, drift_ref = _reference_rows(asm, data, twin)
+    np.testing.assert_allclose(terms.J, J_ref, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(terms.drift, drift_ref, rtol=1e-10, atol=1e-11)
+    np.testing.assert_array_equal(kernel.grasp_offsets(), ConstraintKernel(asm).grasp_offsets())  # untouched
