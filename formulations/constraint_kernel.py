@@ -322,6 +322,8 @@ class ConstraintKernel:
         self.has_rest = bool(self.selected or self.rigid)
         self._certifiable = not self.selected and all(s.plane is not None for s in self.rigid)
         self._e6 = np.zeros(6)
+        #: the buffer fill_compiled does not write, for rows only or the drift only
+        self._unused = (np.zeros((0, self.nv)), np.zeros(0))
         self._zero_v = np.zeros(self.nv)
         # grasp offsets, in constraint order: the object's CoM frame and each grasp point's frame
         self.object_frame = int(assembly.object_frame) if assembly.obj is not None else -1
@@ -378,7 +380,7 @@ class ConstraintKernel:
         must be current (``computeJointJacobians``, or ``crba`` with ``Convention.WORLD``)."""
         model, data = self.model, self.data
         if self.table is not None:
-            self.fill_compiled(1, J, np.zeros(self.nc))
+            self.fill_compiled(1, J, self._unused[1])
         else:
             for g in self.welds:
                 Ja = pin.getFrameJacobian(model, data, g.frame_a, LWA)
@@ -484,7 +486,7 @@ class ConstraintKernel:
         """``J_c' qd`` from the frame accelerations at ``qdd = 0`` (needs ``forwardKinematics(q, v, 0)``)."""
         model, data = self.model, self.data
         if self.table is not None:
-            self.fill_compiled(2, np.zeros((self.nc, self.nv)), drift)
+            self.fill_compiled(2, self._unused[0], drift)
             return
         for g in self.welds:
             aa = pin.getFrameClassicalAcceleration(model, data, g.frame_a, LWA).vector
