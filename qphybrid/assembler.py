@@ -42,6 +42,17 @@ def _shifted_sides(lo: Array, hi: Array, shift: Array, hl: Array, h: Array) -> N
         h[i] = hi[i] + shift[i]
 
 
+@kernel
+def _arm_cost(diag: Array, q: Array, w2: float, target: Array) -> None:
+    """``diag[:k] += w2``, ``q[:k] -= w2 target`` (compiled): ``weight |qdd_a - target|^2`` on the arm block.
+
+    The arm accelerations are the first columns of ``z`` (:meth:`Writer.cost_columns`, ``w2 = 2 weight``).
+    """
+    for i in range(target.shape[0]):
+        diag[i] += w2
+        q[i] -= w2 * target[i]
+
+
 class Writer:
     """A term's view of the problem: its equality and inequality rows, its slacks and residual variables.
 
@@ -184,6 +195,9 @@ class Writer:
         """``weight |z[cols] - target|^2`` on columns of ``z`` (arm accelerations, ``lam`` entries)."""
         w2 = 2.0 * weight
         if cols.size == self.elim.na and self.layout.arm_block(cols):
+            if type(w2) is float and target.shape == cols.shape:  # the usual posture task: one pass
+                _arm_cost(self.diag, self.q, w2, target)
+                return
             self.diag[: cols.size] += w2
             self.q[: cols.size] -= w2 * target
             return
@@ -286,10 +300,14 @@ class Layout:
         self.q_base[s] = slack_linear
         self._tau_map: tuple[Array, Array] | None = None
         self._arm = np.arange(elim.na, dtype=np.intp)
+        self._actuated = elim.ctx.joint_columns(None)  # the context's own array, the same object every step
+        #: ``(name, columns of z)`` of each soft term's slacks (:attr:`soft_groups` moved by ``nz0``)
+        self.slack_columns = [(name, slice(nz0 + sl.start, nz0 + sl.stop)) for name, sl in self.soft_groups]
+        self._fills = [(term.fill, w) for term, w in zip(terms, self.writers, strict=True)]
 
     def arm_block(self, cols: IntArray) -> bool:
         """``cols`` are the arm accelerations ``0..n_act-1`` in order (the usual posture task)."""
-        return cols is self.elim.ctx.joint_columns(None) or bool(np.array_equal(cols, self._arm))
+        return cols is self._actuated or bool(np.array_equal(cols, self._arm))
 
     def tau_map(self) -> tuple[Array, Array]:
         """``(T_z, t_0)`` of this step (computed once per step by the first term that asks)."""
@@ -308,5 +326,5 @@ class Layout:
 
     def fill(self, ctx: Any, command: Command) -> None:
         """Every term's rows at this step."""
-        for term, w in zip(self.terms, self.writers, strict=True):
-            term.fill(w, ctx, command)
+        for fill, w in self._fills:  # the terms' bound fill methods, paired with their writers once
+            fill(w, ctx, command)

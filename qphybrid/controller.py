@@ -54,6 +54,7 @@ from numpy.typing import ArrayLike, NDArray
 from formulations._checks import as_vector
 from formulations.assembly import Assembly
 from formulations.errors import NonFiniteError, ParameterError, ShapeError, UnknownNameError
+from formulations.jit import kernel
 from formulations.limits import JointLimits
 from qphybrid._checks import trusted
 from qphybrid.errors import QPSolveError
@@ -208,6 +209,9 @@ class HybridController:
         self._internal_weight = 0.0 if self.qp.W is not None else self.fallback.internal
         self.last_command: Command | None = None
         self._act = asm.actuated_v
+        #: the actuated joints are revolute or prismatic with ``q`` and ``v`` at the same indices:
+        #: ``pin.difference`` is then ``q_ref - q`` there (the posture's compiled path)
+        self._flat_arms = _flat_actuated(asm.model, asm.n_actuated)
 
     # ------------------------------------------------------------------ inputs
     def _state(self, t: float, state: Any) -> tuple[float, Vector, Vector]:
@@ -280,7 +284,8 @@ class HybridController:
             cmd, mode = soft, "soft"
         else:  # hard tasks that push a joint through its limit: the tasks yield (qphybrid.terms.joint_limits)
             jl_slack = sol.slacks.get("joint_limits")
-            if mode == "hard" and jl_slack is not None and jl_slack.max(initial=0.0) > JOINT_LIMIT_SLACK_TOL:
+            # (the slacks are finite: the solver checked x; Python floats are cheaper than ndarray.max)
+            if mode == "hard" and jl_slack is not None and max(jl_slack.tolist(), default=0.0) > JOINT_LIMIT_SLACK_TOL:
                 soft = d.soft_command(self._soft, extra)
                 if soft is not None:
                     sol = qp.solve_step(soft)
@@ -299,38 +304,45 @@ class HybridController:
             return ()
         if self._q_ref is None:
             self._q_ref = q.copy()
-        e = pin.difference(self.assembly.model, q, self._q_ref)[self._act]  # as qphybrid.tasks.posture_task
-        target = p.kp * e - p.kd * v[self._act]
+        if self._flat_arms:
+            target = _posture_target(q, v, self._q_ref, p.kp, p.kd, self._act.size)
+        else:
+            e = pin.difference(self.assembly.model, q, self._q_ref)[self._act]  # as qphybrid.tasks.posture_task
+            target = p.kp * e - p.kd * v[self._act]
         return (trusted(JointAccelerationTask, target=target, joints=None, weight=p.weight, hard=False),)
 
     @staticmethod
     def _record(t: float, mode: str, d: Any, sol: Solution) -> StepRecord:
-        return StepRecord(
-            t=t,
-            tau=sol.tau,
-            mode=mode,
-            tau_target=d.tau,
-            xdd_t_star=d.xdd_t,
-            lam_star=d.lam,
-            f_int_star=d.f_int,
-            error=d.error,
-            sliding=d.sliding,
-            estimate=d.estimate,
-            force_error=d.force_error,
-            qdd=sol.qdd,
-            lam=sol.lam,
-            grasp_wrenches=sol.grasp_wrenches,
-            surface_forces=sol.surface_forces,
-            limit_active=sol.limit_active,
-            active_limits=sol.active_limits,
-            joint_limit_active=sol.joint_limit_active,
-            active_joint_limits=sol.active_joint_limits,
-            slacks=sol.slacks,
-            max_slack=sol.max_slack,
-            solve_time=sol.solve_time,
-            step_time=sol.step_time,
-            status=sol.status,
-            signals=d.signals,
+        # positionally, in StepRecord's field order: a NamedTuple's keyword __new__ costs microseconds per step
+        return _new_record(
+            StepRecord,
+            (
+                t,
+                sol.tau,
+                mode,
+                d.tau,
+                d.xdd_t,
+                d.lam,
+                d.f_int,
+                d.error,
+                d.sliding,
+                d.estimate,
+                d.force_error,
+                sol.qdd,
+                sol.lam,
+                sol.grasp_wrenches,
+                sol.surface_forces,
+                sol.limit_active,
+                sol.active_limits,
+                sol.joint_limit_active,
+                sol.active_joint_limits,
+                sol.slacks,
+                sol.max_slack,
+                sol.solve_time,
+                sol.step_time,
+                sol.status,
+                d.signals,
+            ),
         )
 
     # ------------------------------------------------------------------ state
@@ -351,3 +363,33 @@ class HybridController:
             f"HybridController(law={self._who}, realization={self.mode!r}, solver={self.qp.solver.name!r}, "
             f"load_sharing={self.qp.load_sharing.metric!r}, redundant={self.redundant})"
         )
+
+
+_new_record = tuple.__new__
+#: joint types whose configuration is one coordinate per velocity, ``q_ref - q`` being ``pin.difference``
+_FLAT_JOINTS = frozenset(
+    {"JointModelRX", "JointModelRY", "JointModelRZ", "JointModelPX", "JointModelPY", "JointModelPZ"}
+    | {"JointModelRevoluteUnaligned", "JointModelPrismaticUnaligned"}
+)
+
+
+def _flat_actuated(model: Any, na: int) -> bool:
+    """Every joint with velocities among the first ``na`` is flat (:data:`_FLAT_JOINTS`), with ``idx_q == idx_v``."""
+    for j in range(1, model.njoints):
+        jm = model.joints[j]
+        if jm.idx_v < na and (jm.shortname() not in _FLAT_JOINTS or jm.idx_q != jm.idx_v or jm.idx_v + jm.nv > na):
+            return False
+    return True
+
+
+@kernel
+def _posture_target(q: Vector, v: Vector, q_ref: Vector, kp: float, kd: float, na: int) -> Vector:
+    """The posture target ``qdd* = kp (q_ref - q) - kd qd`` on the first ``na`` coordinates (compiled).
+
+    :func:`qphybrid.tasks.posture_task` with ``q_ref - q = pin.difference(model, q, q_ref)``,
+    which it is for flat joints (:func:`_flat_actuated`).
+    """
+    out = np.empty(na)
+    for i in range(na):
+        out[i] = kp * (q_ref[i] - q[i]) - kd * v[i]
+    return out

@@ -397,36 +397,34 @@ class HybridQP:
         ctx = self.context
         rows = self._step_rows
         rows.clear()
+        append = rows.append
         na, nv = self.na, self.nv
         kinds = []
         for task in command.tasks:
             r = task.evaluate(ctx)
-            rows.append((r, task))
+            append((r, task))
             kinds.append(task_kind(r, task, na, nv))
-        if command.f_int is not None and not self.n_g:
+        f_int = command.f_int is not None
+        if f_int and not self.n_g:
             raise ShapeError("Command f_int needs grasps; the assembly has none")
-        key = (
-            tuple(kinds),
-            None if command.lam is None else command.lam_hard,
-            command.f_int is not None,
-            command.tau is not None,
-        )
-        lay = self._layout(key, command)
+        key = (tuple(kinds), None if command.lam is None else command.lam_hard, f_int, command.tau is not None)
+        lay = self._layouts.get(key)
+        if lay is None:
+            lay = self._layout(key, command)
         self._last = lay
         lay.begin()
         lay.fill(ctx, command)
-        if self.solver.needs_scaling:
+        solver = self.solver
+        if solver.needs_scaling:
             scaling = self._scalings.get(key)
             if scaling is None:  # the variables' column scaling (qphybrid.scaling), fixed at a layout's first step
                 scaling = self._scalings[key] = ColumnScaling(lay.problem)
-            res = scaling.undo(self.solver.solve(scaling.apply(lay.problem)))
+            res = scaling.undo(solver.solve(scaling.apply(lay.problem)))
         else:
-            res = self.solver.solve(lay.problem)
+            res = solver.solve(lay.problem)
         x = res.x  # a fresh array per solve: the views below are safe to keep
         qdd, tau, lam = self.elim.decode(x)
-        active = _torque_limit_active(tau, self._lo_active, self._hi_active)
         jl = self.joint_limits
-        nz0 = lay.nz0
         return trusted(
             Solution,
             tau=tau,
@@ -434,8 +432,8 @@ class HybridQP:
             lam=lam,
             grasp_wrenches={arm: lam[rs] for arm, rs in self._wrench_rows},
             surface_forces=lam[self._surf_sl] if self._surf_sl is not None else lam[self.surface_rows],
-            slacks={name: x[nz0 + sl.start : nz0 + sl.stop] for name, sl in lay.soft_groups},
-            limit_active=active,
+            slacks={name: x[cols] for name, cols in lay.slack_columns},
+            limit_active=_torque_limit_active(tau, self._lo_active, self._hi_active),
             joint_names=self.joint_names,
             joint_limit_active=_NO_JOINT_LIMITS if jl is None else jl.active(qdd),
             joint_limit_names=() if jl is None else jl.names,
