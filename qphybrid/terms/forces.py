@@ -78,6 +78,18 @@ def _internal_cost(
                 P[idx[i], idx[j]] += c_int * acc
 
 
+@kernel
+def _surface_targets(b: Array, q: Array, cols: IntArray, c: float, lam_t: Array) -> None:
+    """``b = lam*``, ``q[cols] -= c lam*`` (compiled): the hard surface forces ``lam_s = lam*`` (Part II eq 31).
+
+    ``c = 2 rho`` (0: no augmented term), the gradient of ``rho |lam_s - lam*|^2`` (:meth:`SurfaceForce.prepare`).
+    """
+    for i in range(lam_t.shape[0]):
+        b[i] = lam_t[i]
+        if c != 0.0:
+            q[cols[i]] -= c * lam_t[i]
+
+
 class SurfaceForce(Term):
     """The command's surface normal forces ``lam*``: equalities with ``lam_hard``, else a weighted cost."""
 
@@ -91,6 +103,8 @@ class SurfaceForce(Term):
         run = c.size > 0 and bool(np.array_equal(c, np.arange(c[0], c[0] + c.size)))
         self._cs: slice | IntArray = slice(int(c[0]), int(c[-1]) + 1) if run else c  # a view when contiguous
         self.rho = qp.weights.augmented
+        self._c2 = 2.0 * self.rho if self.rho > 0 else 0.0
+        self._ci = np.ascontiguousarray(c, dtype=np.intp)
 
     def shape(self, qp: HybridQP, command: Command) -> Shape:
         return Shape(eq=self.n if self.hard else 0)
@@ -112,6 +126,9 @@ class SurfaceForce(Term):
         if lam_t.shape[0] != self.n:
             raise ShapeError(f"Command lam must have {self.n} entries (one per surface contact), got {lam_t.size}")
         if self.hard:
+            if lam_t.dtype == np.float64 and lam_t.ndim == 1:  # the law's checked vector: one pass
+                _surface_targets(w.b, w.q, self._ci, self._c2, lam_t)
+                return
             w.b[:] = lam_t
             if self.rho > 0:
                 w.q[self._cs] -= 2.0 * self.rho * lam_t
