@@ -43,6 +43,26 @@ def _shifted_sides(lo: Array, hi: Array, shift: Array, hl: Array, h: Array) -> N
 
 
 @kernel
+def _sides(lo: Array, hi: Array, hl: Array, h: Array) -> None:
+    """``hl = lo + 0``, ``h = hi + 0`` (compiled): new sides of hard rows without a shift (:meth:`Writer.ineq_sides`).
+
+    The ``+ 0.0`` is NumPy's ``np.add(lo, 0.0)`` of :meth:`Writer._bounds` (it turns ``-0.0`` into ``0.0``).
+    """
+    for i in range(h.shape[0]):
+        hl[i] = lo[i] + 0.0
+        h[i] = hi[i] + 0.0
+
+
+@kernel
+def _soft_sides(lo: Array, hi: Array, h: Array) -> None:
+    """``h = [hi; -lo]`` (compiled): new sides of soft two-sided rows ``g^T z - s <= hi``, ``-g^T z - s <= -lo``."""
+    k = hi.shape[0]
+    for i in range(k):
+        h[i] = hi[i]
+        h[k + i] = -lo[i]
+
+
+@kernel
 def _arm_cost(diag: Array, q: Array, w2: float, target: Array) -> None:
     """``diag[:k] += w2``, ``q[:k] -= w2 target`` (compiled): ``weight |qdd_a - target|^2`` on the arm block.
 
@@ -178,10 +198,19 @@ class Writer:
 
         Only for rows the elimination maps without a shift (rows on the arms' accelerations).
         """
+        h = self.h
+        if isinstance(lo, np.ndarray) and isinstance(hi, np.ndarray) and lo.dtype == hi.dtype == np.float64:
+            # float vectors of the rows' size (e.g. the joint-limit bounds): one compiled pass
+            if self.soft and lo.shape == hi.shape == (h.shape[0] // 2,):
+                _soft_sides(lo, hi, h)
+                return
+            if not self.soft and lo.shape == hi.shape == h.shape:
+                _sides(lo, hi, self.hl, h)
+                return
         if self.soft and lo is not None and hi is not None:  # the coefficient rows stay as written
             k = self.Gz.shape[0] // 2
-            self.h[:k] = hi
-            np.negative(lo, out=self.h[k:])
+            h[:k] = hi
+            np.negative(lo, out=h[k:])
             return
         self._bounds(lo, hi, 0.0)
 

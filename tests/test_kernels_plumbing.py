@@ -12,7 +12,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from qphybrid.assembler import _arm_cost
+from qphybrid.assembler import _arm_cost, _sides, _soft_sides
 from qphybrid.controller import _flat_actuated, _posture_target
 from qphybrid.qp import HybridQP, posture_task
 from qphybrid.record import StepRecord
@@ -143,6 +143,63 @@ def test_cost_columns_scalar_and_vector_weights_agree():
     q0[:n] -= 2e-3 * target
     close(P1, P0)
     close(q1, q0)
+
+
+# --------------------------------------------------------------------------- new sides of rows written once
+
+
+@pytest.mark.parametrize("k", [0, 1, 5, 14])
+def test_sides_equal_numpy(k):
+    lo, hi = RNG.standard_normal(k), RNG.standard_normal(k)
+    if k:
+        lo[0], hi[-1] = -np.inf, np.inf  # absent sides
+        lo[-1] = -0.0  # np.add(-0.0, 0.0) is +0.0, as the kernel's
+    hl, h = np.full(k, np.nan), np.full(k, np.nan)
+    _sides(lo, hi, hl, h)
+    np.testing.assert_array_equal(hl, np.add(lo, 0.0))
+    np.testing.assert_array_equal(h, np.add(hi, 0.0))
+    if k:
+        assert not np.signbit(hl[-1])  # -0.0 + 0.0
+    h2 = np.full(2 * k, np.nan)
+    _soft_sides(lo, hi, h2)
+    np.testing.assert_array_equal(h2, np.concatenate([hi, -lo]))
+
+
+@pytest.mark.parametrize("soft", [True, False])
+def test_ineq_sides_on_real_writers(soft):
+    """New sides through the kernels against the Writer's NumPy formula: the joint limits (soft rows,
+    :class:`~qphybrid.terms.JointLimitBounds`) and the torque box's writer (hard rows)."""
+    from qphybrid.qp import Command, ObjectAccelerationTask
+    from qphybrid.terms import JointLimitBounds, TorqueBox
+    from tests.scenes import two_arms_box_q
+
+    asm = two_arms_box()
+    qp = HybridQP(asm, load_sharing="inertia")
+    q = two_arms_box_q(asm)
+    qp.solve(q, RNG.standard_normal(asm.nv), Command(tasks=(ObjectAccelerationTask(np.zeros(6)),)))
+    lay = qp._last
+    kind = JointLimitBounds if soft else TorqueBox
+    (k,) = [i for i, t in enumerate(lay.terms) if isinstance(t, kind)]
+    w = lay.writers[k]
+    assert w.soft is soft
+    n = w.h.size // 2 if soft else w.h.size
+    lo, hi = RNG.standard_normal(n) - 2.0, RNG.standard_normal(n) + 2.0
+    lo[0], hi[-1] = -np.inf, np.inf
+    w.h[:], w.hl[:] = np.nan, np.nan
+    w.ineq_sides(lo, hi)
+    if soft:
+        np.testing.assert_array_equal(w.h, np.concatenate([hi, -lo]))
+        w.ineq_sides(-1.0, 1.0)  # scalars: the NumPy path
+        np.testing.assert_array_equal(w.h, np.ones(2 * n))
+    else:
+        np.testing.assert_array_equal(w.h, np.add(hi, 0.0))
+        np.testing.assert_array_equal(w.hl, np.add(lo, 0.0))
+        w.ineq_sides(0.5, None)
+        np.testing.assert_array_equal(w.h, np.full(n, np.inf))
+        np.testing.assert_array_equal(w.hl, np.full(n, 0.5))
+    lay.writers[k].term.fill(w, qp.context, Command())  # the term's own sides back, as a step writes them
+    if soft:
+        np.testing.assert_array_equal(w.h, np.concatenate([lay.terms[k].hi, -lay.terms[k].lo]))
 
 
 # --------------------------------------------------------------------------- the hard surface forces
