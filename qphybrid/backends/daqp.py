@@ -95,7 +95,7 @@ class DaqpSolver(QPSolver):
     def _solve(self, problem: Problem, warm: WarmStart | None) -> _Raw:
         key = problem.shape_key()
         st = problem._stacked
-        m_in = problem.m_in
+        m_eq, m_in = key[1], key[2]
         if st is not None:  # zero-copy: the problem's arrays are views into DAQP-ordered buffers
             Ac, bu, bl, ms = st
             bl[ms + m_in :] = bu[ms + m_in :]
@@ -148,7 +148,7 @@ class DaqpSolver(QPSolver):
         lam = info["lam"]
         return _Raw(
             x,
-            lam[ms + m_in :] if problem.m_eq else None,
+            lam[ms + m_in :] if m_eq else None,
             lam[ms : ms + m_in] if m_in else None,
             lam[:ms] if ms else None,
             True,
