@@ -117,63 +117,60 @@ class Regularization(Term):
     def __init__(self, qp: HybridQP) -> None:
         self.qp = qp
         self.covered = np.zeros(qp.na, dtype=bool)
-        # what the QP's options fix, read once (a layout's terms live as long as the QP)
-        weights = qp.weights
-        self._na = qp.na
-        self._eps = weights.regularization
-        self._rho = weights.augmented
-        self._torque_metric = qp.torque_scale is not None
-        self._definite_qp = qp.elim.reduced and (qp.n_g == 0 or qp.W is not None)
-        self._no_surfaces = qp.n_surf == 0
 
     def shape(self, qp: HybridQP, command: Command) -> Shape:
         return Shape()
 
     def fill(self, w: Writer, ctx: StepContext, command: Command) -> None:
-        na = self._na
+        qp = self.qp
+        weights = qp.weights
         covered = self.covered
         covered[:] = False
         all_joints = False  # a joint task with a positive weight on every arm joint (the usual posture task)
         zero_weight = False
         dense: list[Array] = []
-        for rows, task in self.qp._step_rows:
+        for rows, task in qp._step_rows:
             wt = task.weight
-            J = rows.J
-            if J is None and arm_columns(cast(IntArray, rows.columns), na):
+            if rows.J is None and arm_columns(cast(IntArray, rows.columns), qp.na):
                 cols = cast(IntArray, rows.columns)
                 if task.hard:
                     covered[cols] = True
                 elif isinstance(wt, np.ndarray):
                     covered[cols[wt > 0]] = True
                 elif wt > 0:
-                    if cols.size == na and w.layout.arm_block(cols):
+                    if cols.size == qp.na and w.layout.arm_block(cols):
                         all_joints = True
                     else:
                         covered[cols] = True
                 continue
-            if J is not None:
-                dense.append(J)
+            if rows.J is not None:
+                dense.append(rows.J)
             if not task.hard and not (np.all(wt > 0) if isinstance(wt, np.ndarray) else wt > 0):
                 zero_weight = True
         lam_fixed = False  # a cost with curvature on every surface force (soft, or hard with its penalty)
-        rho = self._rho
         if command.lam is not None:
             if command.lam_hard:
-                lam_fixed = rho > 0
+                lam_fixed = weights.augmented > 0
             else:
                 wl = command.lam_weight
                 lam_fixed = bool((wl > 0).all()) if isinstance(wl, np.ndarray) else wl > 0
-        torque_term = command.tau is not None or self._torque_metric
+        torque_term = command.tau is not None or qp.torque_scale is not None
         joints_covered = all_joints or bool(covered.all())
-        eps = self._eps
+        eps = weights.regularization
         if eps > 0 and not (torque_term or joints_covered):
-            qp = self.qp
             self._null_space(w.P, ctx.J, dense, eps)
             if qp.arm_surface.size and command.lam is None:
                 idx = qp.elim.lam.start + qp.surface_rows[qp.arm_surface]
                 w.P[idx, idx] += 2.0 * eps
+        rho = weights.augmented
         lay = w.layout
-        definite = self._definite_qp and joints_covered and not zero_weight and (self._no_surfaces or lam_fixed)
+        definite = (
+            qp.elim.reduced
+            and joints_covered
+            and not zero_weight
+            and (qp.n_g == 0 or qp.W is not None)
+            and (qp.n_surf == 0 or lam_fixed)
+        )
         if rho > 0 and lay.A.shape[0] and not definite:
             _augmented_cost(w.P, w.q, lay.A, lay.b, 2.0 * rho)
 
