@@ -16,6 +16,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from formulations._checks import as_vector
 from formulations.errors import NonFiniteError, ParameterError, ShapeError
+from formulations.jit import kernel
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.intp]
@@ -100,10 +101,21 @@ def _state(x: ArrayLike, n: int, name: str) -> Array:
     return arr
 
 
+@kernel
+def _finite_pair(a: Array, b: Array) -> bool:
+    """Every entry of the vectors ``a`` and ``b`` is finite (compiled: one pass, no temporaries)."""
+    ok = True
+    for i in range(a.shape[0]):
+        ok = ok and math.isfinite(a[i])
+    for i in range(b.shape[0]):
+        ok = ok and math.isfinite(b[i])
+    return ok
+
+
 def _states(q: ArrayLike, v: ArrayLike, nq: int, nv: int) -> tuple[Array, Array]:
     qa = np.asarray(q, dtype=float)
     va = np.asarray(v, dtype=float)
-    if qa.shape != (nq,) or va.shape != (nv,) or not math.isfinite(qa @ qa + va @ va):
+    if qa.shape != (nq,) or va.shape != (nv,) or not _finite_pair(qa, va):
         return _state(qa, nq, "q"), _state(va, nv, "v")  # the slow path names the offending value
     return qa, va
 

@@ -303,3 +303,44 @@ def test_slack_columns_are_the_soft_groups_in_z():
     x = sol.result.x
     for name, sl in lay.soft_groups:
         np.testing.assert_array_equal(sol.slacks[name], x[lay.nz0 + sl.start : lay.nz0 + sl.stop])
+
+
+# --------------------------------------------------------------------------- the state check
+
+
+@pytest.mark.parametrize(("nq", "nv"), [(21, 20), (2, 2), (3, 0), (0, 0)])
+def test_finite_pair_equals_isfinite(nq, nv):
+    from qphybrid._checks import _finite_pair
+
+    q, v = RNG.standard_normal(nq), RNG.standard_normal(nv)
+    assert _finite_pair(q, v) == (np.isfinite(q).all() and np.isfinite(v).all())
+    big = np.full(nq, 1e200)  # finite, though its squared norm overflows
+    assert _finite_pair(big, v)
+    for bad in (np.nan, np.inf, -np.inf):
+        for a, b in ((q, v), (v, q)):
+            if a.size:
+                a2 = a.copy()
+                a2[-1] = bad
+                assert not _finite_pair(a2, b) and not _finite_pair(b, a2)
+    assert _finite_pair(q[::2], v[::-1]) == (np.isfinite(q).all() and np.isfinite(v).all())  # strided views
+
+
+def test_states_accepts_and_refuses_as_before():
+    from formulations.errors import NonFiniteError, ShapeError
+    from qphybrid._checks import _states
+
+    q, v = RNG.standard_normal(4), RNG.standard_normal(3)
+    qa, va = _states(q, v, 4, 3)
+    assert qa is q and va is v
+    qa, va = _states(q.tolist(), v.astype(np.float32), 4, 3)
+    np.testing.assert_array_equal(qa, q)
+    np.testing.assert_array_equal(va, v.astype(np.float32).astype(float))
+    np.testing.assert_array_equal(_states(np.full(4, 1e200), v, 4, 3)[0], np.full(4, 1e200))
+    q[1] = np.nan
+    with pytest.raises(NonFiniteError, match=r"q contains NaN or inf at indices \[1\]"):
+        _states(q, v, 4, 3)
+    v[2] = np.inf
+    with pytest.raises(NonFiniteError, match=r"v contains NaN or inf at indices \[2\]"):
+        _states(np.zeros(4), v, 4, 3)
+    with pytest.raises(ShapeError, match=r"v must have shape \(3,\)"):
+        _states(np.zeros(4), np.zeros(2), 4, 3)
