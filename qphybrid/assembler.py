@@ -43,26 +43,6 @@ def _shifted_sides(lo: Array, hi: Array, shift: Array, hl: Array, h: Array) -> N
 
 
 @kernel
-def _sides(lo: Array, hi: Array, hl: Array, h: Array) -> None:
-    """``hl = lo + 0``, ``h = hi + 0`` (compiled): new sides of hard rows without a shift (:meth:`Writer.ineq_sides`).
-
-    The ``+ 0.0`` is NumPy's ``np.add(lo, 0.0)`` of :meth:`Writer._bounds` (it turns ``-0.0`` into ``0.0``).
-    """
-    for i in range(h.shape[0]):
-        hl[i] = lo[i] + 0.0
-        h[i] = hi[i] + 0.0
-
-
-@kernel
-def _soft_sides(lo: Array, hi: Array, h: Array) -> None:
-    """``h = [hi; -lo]`` (compiled): new sides of soft two-sided rows ``g^T z - s <= hi``, ``-g^T z - s <= -lo``."""
-    k = hi.shape[0]
-    for i in range(k):
-        h[i] = hi[i]
-        h[k + i] = -lo[i]
-
-
-@kernel
 def _arm_cost(diag: Array, q: Array, w2: float, target: Array) -> None:
     """``diag[:k] += w2``, ``q[:k] -= w2 target`` (compiled): ``weight |qdd_a - target|^2`` on the arm block.
 
@@ -175,6 +155,16 @@ class Writer:
 
     def ineq_tau(self, L: Array | None, lo: Array | float | None, hi: Array | float | None) -> None:
         """``lo <= L tau <= hi`` (``L=None``: the identity, e.g. the torque box)."""
+        if (
+            L is None
+            and not self.soft
+            and isinstance(lo, np.ndarray)
+            and isinstance(hi, np.ndarray)
+            and lo.dtype == hi.dtype == np.float64
+            and lo.shape == hi.shape == self.h.shape
+        ):
+            self.elim.tau_box(self.Gz, lo, hi, self.hl, self.h)  # the hard torque box: rows and sides in one pass
+            return
         Gz = self._rows(lo is not None and hi is not None)
         shift = np.zeros(Gz.shape[0])
         self.elim.tau_rows(L, Gz, shift)
@@ -198,19 +188,10 @@ class Writer:
 
         Only for rows the elimination maps without a shift (rows on the arms' accelerations).
         """
-        h = self.h
-        if isinstance(lo, np.ndarray) and isinstance(hi, np.ndarray) and lo.dtype == hi.dtype == np.float64:
-            # float vectors of the rows' size (e.g. the joint-limit bounds): one compiled pass
-            if self.soft and lo.shape == hi.shape == (h.shape[0] // 2,):
-                _soft_sides(lo, hi, h)
-                return
-            if not self.soft and lo.shape == hi.shape == h.shape:
-                _sides(lo, hi, self.hl, h)
-                return
         if self.soft and lo is not None and hi is not None:  # the coefficient rows stay as written
             k = self.Gz.shape[0] // 2
-            h[:k] = hi
-            np.negative(lo, out=h[k:])
+            self.h[:k] = hi
+            np.negative(lo, out=self.h[k:])
             return
         self._bounds(lo, hi, 0.0)
 

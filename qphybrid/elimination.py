@@ -126,6 +126,29 @@ def _tau_rows(L: Array, identity: bool, M_a: Array, J_aT: Array, h_a: Array, A: 
 
 
 @kernel
+def _tau_box_rows(
+    M_a: Array, J_aT: Array, h_a: Array, A: Array, lam0: int, lo: Array, hi: Array, hl: Array, h: Array
+) -> None:
+    """The hard rows ``lo <= tau <= hi`` through ``tau = M_a qdd + h_a - J_a^T lam`` (compiled).
+
+    :func:`_tau_rows` with ``L = I`` and its shift ``-h_a``, then the sides ``hl = lo - h_a``,
+    ``h = hi - h_a`` (:meth:`qphybrid.assembler.Writer.ineq_tau`, the torque box; ``docs/qp.md``,
+    "Elimination"), each as the two-step formula computes it.
+    """
+    na, nq = M_a.shape
+    nc = J_aT.shape[1]
+    for i in range(na):
+        for j in range(nq):
+            A[i, j] = M_a[i, j]
+        for c in range(nc):
+            A[i, lam0 + c] = -J_aT[i, c]
+        shift = 0.0
+        shift -= h_a[i]
+        hl[i] = lo[i] + shift
+        h[i] = hi[i] + shift
+
+
+@kernel
 def _decode(
     z: Array, M_a: Array, h_a: Array, J_aT: Array, K: Array, k0: Array, lam0: int, reduced: bool
 ) -> tuple[Array, Array]:
@@ -272,6 +295,23 @@ class Elimination:
         if L is None and A.shape[0] != self.na:
             raise ShapeError(f"the identity rows on tau need {self.na} rows, A has {A.shape[0]}")
         _tau_rows(_NO_L if L is None else L, L is None, self.M_a, self.J_aT, self.h_a, A, b, self.lam.start)
+
+    def tau_box(self, A: Array, lo: Array, hi: Array, hl: Array, h: Array) -> None:
+        """Hard rows ``lo <= tau <= hi`` on every actuated joint: ``A`` as :meth:`tau_rows` (``L = I``), sides shifted.
+
+        ``A`` must be zero outside the columns written (as the rows of a layout are); ``lo``, ``hi``,
+        ``hl``, ``h`` are ``n_act`` float vectors.  The sides are ``lo + shift``, ``hi + shift`` with
+        the shift of :meth:`tau_rows` (``-h_a``; none when ``tau`` is a variable).
+        """
+        if self.full:
+            A[:, self.tau] = np.eye(self.na)
+            np.add(lo, 0.0, out=hl)
+            np.add(hi, 0.0, out=h)
+            return
+        self._check_rows(None, self.na, A, h)
+        if A.shape[0] != self.na or lo.shape != hl.shape or hi.shape != hl.shape or h.shape != hl.shape:
+            raise ShapeError(f"the identity rows on tau need {self.na} rows and sides, A has {A.shape[0]}")
+        _tau_box_rows(self.M_a, self.J_aT, self.h_a, A, self.lam.start, lo, hi, hl, h)
 
     def tau_map(self) -> tuple[Array, Array]:
         """``(T_z, t_0)`` with ``tau = T_z z + t_0`` (a new array each call)."""

@@ -12,7 +12,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from qphybrid.assembler import _arm_cost, _sides, _soft_sides
+from qphybrid.assembler import _arm_cost
 from qphybrid.controller import _flat_actuated, _posture_target
 from qphybrid.qp import HybridQP, posture_task
 from qphybrid.record import StepRecord
@@ -143,63 +143,6 @@ def test_cost_columns_scalar_and_vector_weights_agree():
     q0[:n] -= 2e-3 * target
     close(P1, P0)
     close(q1, q0)
-
-
-# --------------------------------------------------------------------------- new sides of rows written once
-
-
-@pytest.mark.parametrize("k", [0, 1, 5, 14])
-def test_sides_equal_numpy(k):
-    lo, hi = RNG.standard_normal(k), RNG.standard_normal(k)
-    if k:
-        lo[0], hi[-1] = -np.inf, np.inf  # absent sides
-        lo[-1] = -0.0  # np.add(-0.0, 0.0) is +0.0, as the kernel's
-    hl, h = np.full(k, np.nan), np.full(k, np.nan)
-    _sides(lo, hi, hl, h)
-    np.testing.assert_array_equal(hl, np.add(lo, 0.0))
-    np.testing.assert_array_equal(h, np.add(hi, 0.0))
-    if k:
-        assert not np.signbit(hl[-1])  # -0.0 + 0.0
-    h2 = np.full(2 * k, np.nan)
-    _soft_sides(lo, hi, h2)
-    np.testing.assert_array_equal(h2, np.concatenate([hi, -lo]))
-
-
-@pytest.mark.parametrize("soft", [True, False])
-def test_ineq_sides_on_real_writers(soft):
-    """New sides through the kernels against the Writer's NumPy formula: the joint limits (soft rows,
-    :class:`~qphybrid.terms.JointLimitBounds`) and the torque box's writer (hard rows)."""
-    from qphybrid.qp import Command, ObjectAccelerationTask
-    from qphybrid.terms import JointLimitBounds, TorqueBox
-    from tests.scenes import two_arms_box_q
-
-    asm = two_arms_box()
-    qp = HybridQP(asm, load_sharing="inertia")
-    q = two_arms_box_q(asm)
-    qp.solve(q, RNG.standard_normal(asm.nv), Command(tasks=(ObjectAccelerationTask(np.zeros(6)),)))
-    lay = qp._last
-    kind = JointLimitBounds if soft else TorqueBox
-    (k,) = [i for i, t in enumerate(lay.terms) if isinstance(t, kind)]
-    w = lay.writers[k]
-    assert w.soft is soft
-    n = w.h.size // 2 if soft else w.h.size
-    lo, hi = RNG.standard_normal(n) - 2.0, RNG.standard_normal(n) + 2.0
-    lo[0], hi[-1] = -np.inf, np.inf
-    w.h[:], w.hl[:] = np.nan, np.nan
-    w.ineq_sides(lo, hi)
-    if soft:
-        np.testing.assert_array_equal(w.h, np.concatenate([hi, -lo]))
-        w.ineq_sides(-1.0, 1.0)  # scalars: the NumPy path
-        np.testing.assert_array_equal(w.h, np.ones(2 * n))
-    else:
-        np.testing.assert_array_equal(w.h, np.add(hi, 0.0))
-        np.testing.assert_array_equal(w.hl, np.add(lo, 0.0))
-        w.ineq_sides(0.5, None)
-        np.testing.assert_array_equal(w.h, np.full(n, np.inf))
-        np.testing.assert_array_equal(w.hl, np.full(n, 0.5))
-    lay.writers[k].term.fill(w, qp.context, Command())  # the term's own sides back, as a step writes them
-    if soft:
-        np.testing.assert_array_equal(w.h, np.concatenate([lay.terms[k].hi, -lay.terms[k].lo]))
 
 
 # --------------------------------------------------------------------------- the hard surface forces
@@ -344,3 +287,58 @@ def test_states_accepts_and_refuses_as_before():
         _states(np.zeros(4), v, 4, 3)
     with pytest.raises(ShapeError, match=r"v must have shape \(3,\)"):
         _states(np.zeros(4), np.zeros(2), 4, 3)
+
+
+# --------------------------------------------------------------------------- the torque box rows
+
+
+@pytest.mark.parametrize("elimination", ["reduced", "torques", "none"])
+@pytest.mark.parametrize("make", [two_arms_box, planar_two_link_on_wall])
+def test_torque_box_rows_equal_numpy(make, elimination):
+    """``lo <= tau <= hi`` through the elimination: rows ``[M_a, -J_a^T]`` and sides ``lo - h_a``, ``hi - h_a``."""
+    from qphybrid.qp import Command, JointAccelerationTask
+    from qphybrid.terms import TorqueBox
+    from tests.scenes import two_arms_box_q, wall_q
+
+    asm = make()
+    qp = HybridQP(asm, elimination=elimination)
+    q = two_arms_box_q(asm) if asm.n_constraints > 1 else wall_q()
+    na = asm.n_actuated
+    qp.solve(q, RNG.standard_normal(asm.nv), Command(tasks=(JointAccelerationTask(np.zeros(na)),)))
+    lay, elim = qp._last, qp.elim
+    (k,) = [i for i, t in enumerate(lay.terms) if isinstance(t, TorqueBox)]
+    w = lay.writers[k]
+    lo, hi = RNG.standard_normal(na) - 5.0, RNG.standard_normal(na) + 5.0
+    lo[0] = -0.0
+    w.Gz[:] = 0.0
+    w.h[:], w.hl[:] = np.nan, np.nan
+    w.ineq_tau(None, lo, hi)
+    A = np.zeros_like(w.Gz)
+    shift = np.zeros(na)
+    if elim.full:
+        A[:, elim.tau] = np.eye(na)
+    else:
+        nq = elim.M_a.shape[1]
+        A[:, :nq] = elim.M_a
+        A[:, elim.lam] = -elim.J_aT
+        shift -= elim.h_a
+    np.testing.assert_array_equal(w.Gz, A)
+    np.testing.assert_array_equal(w.hl, lo + shift)
+    np.testing.assert_array_equal(w.h, hi + shift)
+    # scalar sides take the general path, with the same rows
+    w.Gz[:] = 0.0
+    w.ineq_tau(None, -1.0, 1.0)
+    np.testing.assert_array_equal(w.Gz, A)
+    np.testing.assert_array_equal(w.h, 1.0 + shift)
+
+
+def test_tau_box_refuses_rows_that_do_not_fit():
+    from formulations.errors import ShapeError
+
+    asm = two_arms_box()
+    qp = HybridQP(asm)
+    na, nz = asm.n_actuated, qp.elim.nz
+    with pytest.raises(ShapeError):
+        qp.elim.tau_box(np.zeros((na - 1, nz)), np.zeros(na - 1), np.ones(na - 1), np.zeros(na - 1), np.zeros(na - 1))
+    with pytest.raises(ShapeError):
+        qp.elim.tau_box(np.zeros((na, nz)), np.zeros(na), np.ones(na), np.zeros(na - 1), np.zeros(na))
