@@ -28,7 +28,7 @@ import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from formulations._checks import as_vector
-from formulations._linalg import spd_solve
+from formulations._linalg import cho_substitute, cholesky, spd_solve
 from formulations.assembly import Assembly
 from formulations.cooperative import check_part3_assembly
 from formulations.errors import NonFiniteError, ParameterError, ShapeError
@@ -403,7 +403,7 @@ def _basis_coordinates(S: Matrix, F: Vector, out: Vector) -> bool:
     A = np.zeros((k, k))
     x = out[:k]
     for i in range(k):
-        for j in range(i + 1):
+        for j in range(i, k):  # the upper triangle, which cholesky reads
             acc = 0.0
             for r in range(n):
                 acc += S[r, i] * S[r, j]
@@ -412,30 +412,10 @@ def _basis_coordinates(S: Matrix, F: Vector, out: Vector) -> bool:
         for r in range(n):
             acc += S[r, i] * F[r]
         x[i] = acc
-    for j in range(k):  # A = L L^T in the lower triangle
-        d = A[j, j]
-        for c in range(j):
-            d -= A[j, c] * A[j, c]
-        if not d > 0.0:
-            return False
-        d = np.sqrt(d)
-        A[j, j] = d
-        for i in range(j + 1, k):
-            acc = A[i, j]
-            for c in range(j):
-                acc -= A[i, c] * A[j, c]
-            A[i, j] = acc / d
-    for i in range(k):  # L y = b, then L^T x = y
-        acc = x[i]
-        for c in range(i):
-            acc -= A[i, c] * x[c]
-        x[i] = acc / A[i, i]
-    for i in range(k - 1, -1, -1):
-        acc = x[i]
-        for c in range(i + 1, k):
-            acc -= A[c, i] * x[c]
-        x[i] = acc / A[i, i]
-    return True
+    L, ok = cholesky(A)
+    if ok:
+        cho_substitute(L, x)
+    return ok
 
 
 def _tangent_task(frame: str, surface: Any, layout: TaskLayout, target: Vector) -> SurfaceTangentTask:
