@@ -48,6 +48,19 @@ def best(fn: Callable[[], object], number: int = 500, repeat: int = 7) -> float:
     return min(timeit.repeat(fn, number=number, repeat=repeat)) / number * 1e6
 
 
+def best_pair(
+    a: Callable[[], object], b: Callable[[], object], number: int = 500, repeat: int = 9
+) -> tuple[float, float]:
+    """Best per-call wall times of ``a`` and ``b`` [us], repeats interleaved (noise then slows both alike)."""
+    a()
+    b()
+    ta, tb = [], []
+    for _ in range(repeat):
+        ta.append(timeit.timeit(a, number=number))
+        tb.append(timeit.timeit(b, number=number))
+    return min(ta) / number * 1e6, min(tb) / number * 1e6
+
+
 # ---------------------------------------------------------------------------------------------- the plant
 class PinocchioRK4:
     """The baseline: classical RK4 on ``pin.integrate`` over ``pin.constraintDynamics`` (grasps as 6-D welds)."""
@@ -129,7 +142,7 @@ def baseline_stepper(scene: tuple) -> Callable[[], None]:
 def plant_report() -> tuple[list[str], float]:
     """The plant step against the baseline, in one process: the report lines and the ratio."""
     scene = plant_scene()
-    t_plant, t_base = best(plant_stepper(scene), repeat=9), best(baseline_stepper(scene), repeat=9)
+    t_plant, t_base = best_pair(plant_stepper(scene), baseline_stepper(scene))
     ratio = t_plant / t_base
     lines = [
         "plant: two 7-DoF arms welded to a box, dt = 1 ms",

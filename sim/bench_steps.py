@@ -230,32 +230,36 @@ class ClosedLoop(NamedTuple):
     real_time_factor: float
 
 
-def closed_loop_timing(make: Callable[[], tuple[Any, Any, int]] = _cooperative) -> ClosedLoop:
-    """The closed loop (controller + plant + the scenario's recording) against its parts on the same states."""
+def closed_loop_timing(make: Callable[[], tuple[Any, Any, int]] = _cooperative, runs: int = 3) -> ClosedLoop:
+    """The closed loop (controller + plant + the scenario's recording) against its parts on the same states.
+
+    ``runs`` rounds, each timing the loop, then the controller and the plant alone over the loop's
+    trajectory (fresh objects each time); each figure is its best round, so that the machine's noise
+    slows the three alike.
+    """
     from sim.runlog import closed_loop
 
     ctrl, plant, steps = make()
-    _, _, trajectory = _record(ctrl, plant, steps, steps)
-    ctrl, plant, _ = make()
-    table: list[float] = []
-    loop = closed_loop(
-        plant,
-        ctrl,
-        steps,
-        progress=False,
-        desc="",
-        observe=lambda p: table.append(p.last_surface_forces.get("contact0", 0.0)),
-    )
-    loop_us = loop / steps * 1e6
-    ctrl, plant, _ = make()
-    t0 = time.perf_counter()
-    for s in trajectory:
-        ctrl.torques(s.t, s.measurement)
-    ctrl_us = (time.perf_counter() - t0) / steps * 1e6
-    t0 = time.perf_counter()
-    for s in trajectory:
-        plant.step(s.tau)
-    plant_us = (time.perf_counter() - t0) / steps * 1e6
+    _, _, trajectory = _record(ctrl, plant, steps, steps)  # also loads every kernel the step calls
+    loops, ctrls, plants = [], [], []
+    for _ in range(runs):
+        ctrl, plant, _ = make()
+        table: list[float] = []
+
+        def observe(p: Any, table: list[float] = table) -> None:  # the scenario's recording of the table force
+            table.append(p.last_surface_forces.get("contact0", 0.0))
+
+        loops.append(closed_loop(plant, ctrl, steps, progress=False, desc="", observe=observe))
+        ctrl, plant, _ = make()
+        t0 = time.perf_counter()
+        for s in trajectory:
+            ctrl.torques(s.t, s.measurement)
+        ctrls.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        for s in trajectory:
+            plant.step(s.tau)
+        plants.append(time.perf_counter() - t0)
+    loop_us, ctrl_us, plant_us = (min(x) / steps * 1e6 for x in (loops, ctrls, plants))
     return ClosedLoop(loop_us, ctrl_us, plant_us, loop_us / (ctrl_us + plant_us), DT * 1e6 / loop_us)
 
 
