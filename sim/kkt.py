@@ -35,6 +35,14 @@ rows) each call costs more than its arithmetic:
   into the caller's buffer;
 - the BLAS and LAPACK wrappers get their options positionally (keywords cost
   f2py about 0.3 us a call).
+
+While the constraint rows are independent (:meth:`KKT.calibrate` checks the Schur
+complement's spread; ``direct``), the other stages skip all of that and call
+``pin.forwardDynamics`` on ``J_c`` and the drift without regularization
+(:meth:`KKT.solve_direct`): one C++ call, equal to the regularized solve to
+round-off there.  An answer that misses the constraint rows falls back to the
+regularized solve, and the first stage, whose multipliers the plant reports,
+always takes it.
 """
 
 from __future__ import annotations
