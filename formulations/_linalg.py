@@ -13,7 +13,7 @@ from formulations.jit import kernel
 
 Array = NDArray[np.float64]
 
-__all__ = ["COMPILED_UP_TO", "cho_substitute", "cholesky", "spd_solve"]
+__all__ = ["COMPILED_UP_TO", "cho_substitute", "cholesky", "product_upper", "spd_solve"]
 
 #: The largest ``A`` :func:`spd_solve` factors in its compiled loops (measured crossover with ``dposv``).
 COMPILED_UP_TO = 12
@@ -35,6 +35,21 @@ def spd_solve(A: Array, B: Array) -> Array:
     if not (_solve_vector(A, x) if x.ndim == 1 else _solve_matrix(A, x)):
         return np.asarray(np.linalg.solve(A, B), dtype=float)
     return x
+
+
+@kernel
+def product_upper(A: Array, B: Array) -> Array:
+    """The upper triangle of ``A B`` (``k x k``, zero below), for a product known to be symmetric, e.g. the
+    Gram matrix ``Q Q^T`` that :func:`cholesky` factors (it reads only that triangle)."""
+    k, n = A.shape
+    out = np.zeros((k, k))
+    for i in range(k):
+        for j in range(i, k):
+            acc = 0.0
+            for m in range(n):
+                acc += A[i, m] * B[m, j]
+            out[i, j] = acc
+    return out
 
 
 @kernel

@@ -36,7 +36,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import LinAlgError, cho_factor, cho_solve
 
 from formulations._checks import as_matrix, as_spd, as_vector, finite, positive, real_array
-from formulations._linalg import cho_substitute, cholesky
+from formulations._linalg import cho_substitute, cholesky, product_upper
 from formulations.errors import NonFiniteError, ParameterError, ShapeError, SingularGraspError, UnknownNameError
 from formulations.jit import kernel
 
@@ -216,14 +216,7 @@ def _generalized_inverse_kernel(Q: Array, W_inv: Array, out: Array) -> bool:
                 for m in range(n):
                     acc += W_inv[i, m] * Q[j, m]
                 X[i, j] = acc
-    A = np.empty((k, k))
-    for i in range(k):  # A = Q X, symmetric: its upper triangle (all cholesky reads)
-        for j in range(i, k):
-            acc = 0.0
-            for m in range(n):
-                acc += Q[i, m] * X[m, j]
-            A[i, j] = acc
-    L, ok = cholesky(A)
+    L, ok = cholesky(product_upper(Q, X))  # A = Q X, symmetric
     if not ok:
         return False
     for row in range(n):  # out[row] = A^-1 X[row] (A symmetric)

@@ -28,7 +28,7 @@ import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from formulations._checks import as_vector
-from formulations._linalg import cho_substitute, cholesky, spd_solve
+from formulations._linalg import cho_substitute, cholesky, product_upper, spd_solve
 from formulations.assembly import Assembly
 from formulations.cooperative import check_part3_assembly
 from formulations.errors import NonFiniteError, ParameterError, ShapeError
@@ -400,19 +400,13 @@ def _basis_coordinates(S: Matrix, F: Vector, out: Vector) -> bool:
     of ``S`` (compiled).  Normal equations by Cholesky; False when ``S^T S`` is not numerically positive definite.
     """
     n, k = S.shape
-    A = np.zeros((k, k))
     x = out[:k]
-    for i in range(k):
-        for j in range(i, k):  # the upper triangle, which cholesky reads
-            acc = 0.0
-            for r in range(n):
-                acc += S[r, i] * S[r, j]
-            A[i, j] = acc
+    for i in range(k):  # S^T F
         acc = 0.0
         for r in range(n):
             acc += S[r, i] * F[r]
         x[i] = acc
-    L, ok = cholesky(A)
+    L, ok = cholesky(product_upper(S.T, S))  # S^T S
     if ok:
         cho_substitute(L, x)
     return ok

@@ -347,11 +347,18 @@ def _adaptive_command(
             acc -= k[i, j] * s[j]
         F[i] = acc
     F[0] += normal
-    tau = np.zeros(n)
-    for i in range(n):
+    return new, F, _joint_torque(J_w, F), np.sqrt(norm)
+
+
+@kernel
+def _joint_torque(J_w: Matrix, F: Vector) -> Vector:
+    """``tau = J_w^T F``, the joint torque of a constraint-space force (compiled)."""
+    n = F.shape[0]
+    tau = np.zeros(J_w.shape[1])
+    for i in range(J_w.shape[1]):
         for j in range(n):
             tau[i] += J_w[j, i] * F[j]
-    return new, F, tau, np.sqrt(norm)
+    return tau
 
 
 @kernel
@@ -369,11 +376,7 @@ def _computed_torque(
             acc += M_w[i, j] * xdd_t[j - 1]
         F[i] = acc
     F[0] += force_star
-    tau = np.zeros(n)
-    for i in range(n):
-        for j in range(n):
-            tau[i] += J_w[j, i] * F[j]
-    return F, tau
+    return F, _joint_torque(J_w, F)
 
 
 def constraint_space_regressor(

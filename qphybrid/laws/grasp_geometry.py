@@ -16,7 +16,7 @@ import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from formulations._checks import as_vector
-from formulations._linalg import cho_substitute, cholesky
+from formulations._linalg import cho_substitute, cholesky, product_upper
 from formulations.assembly import Assembly, ConstraintBlock
 from formulations.errors import ParameterError, ShapeError, UnknownNameError
 from formulations.grasp import grasp_matrix, null_space
@@ -225,14 +225,7 @@ def _resplit(Fs: Vector, to_qp: NDArray[np.intp], Q: Matrix, QWp: Matrix, out: V
         for j in range(n):
             acc += Q[i, j] * F[j]
         F_o[i] = acc
-    A = np.empty((k, k))
-    for i in range(k):  # Q Q^T, upper triangle
-        for j in range(i, k):
-            acc = 0.0
-            for m in range(n):
-                acc += Q[i, m] * Q[j, m]
-            A[i, j] = acc
-    L, ok = cholesky(A)
+    L, ok = cholesky(product_upper(Q, Q.T))  # Q Q^T
     if not ok:
         return False
     y = F_o.copy()
