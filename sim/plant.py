@@ -280,6 +280,8 @@ class Plant:
         self._steps = 0
         self._lam = np.zeros(self._nc)
         self._forces_time = math.nan
+        #: the last step's force records, built on first read (cleared when the forces change)
+        self._force_records: tuple[dict[str, FloatArray], dict[str, float]] | None = None
         self.events: list[ContactEvent] = []
         self.last_events: list[ContactEvent] = []
         self._limit_watch = JointLimitMonitor(assembly.joint_limits(include_passive=True))
@@ -346,6 +348,7 @@ class Plant:
         q.setflags(write=False)
         v.setflags(write=False)
         self._state = PlantState(t, q, v)
+        self._force_records = None  # a step or a reset: the forces are new
 
     def reset(
         self,
@@ -446,6 +449,7 @@ class Plant:
         self._lam = np.zeros(self._nc)
         self._elastic_f = np.zeros(len(self._elastic))
         self._forces_time = math.nan
+        self._force_records = None
         if self.check_stability:
             self.check_step_size()
         return state
@@ -709,17 +713,9 @@ class Plant:
         transmits no moment, so its torque part is zero.  The forces are those
         of the DAE at the start of the last step, i.e. at the state where the
         step's torque was applied (the forces a controller's QP predicts).
+        A new dict on each read; its arrays are built once per step and read-only (copy to edit).
         """
-        out: dict[str, FloatArray] = {}
-        for g in self._grasps:
-            w = np.zeros(self._wrench_size)
-            lam = self._lam[g.rows]
-            if lam.size == self._wrench_size:
-                w[:] = lam
-            else:  # point grasp: force only
-                w[: lam.size] = lam
-            out[g.arm] = w
-        return out
+        return dict(self._records()[0])
 
     @property
     def last_surface_forces(self) -> dict[str, float]:
@@ -729,9 +725,24 @@ class Plant:
         surfaces: the spring (and damper) force of eq 18, zero out of contact.
         Positive pushes the point out of the surface, along the unit normal.
         """
-        out = {s.name: float(self._lam[s.row]) for s in self._rigid}
-        out.update({e.name: float(self._elastic_f[k]) for k, e in enumerate(self._elastic)})
-        return out
+        return dict(self._records()[1])
+
+    def _records(self) -> tuple[dict[str, FloatArray], dict[str, float]]:
+        """``(grasp wrenches, surface forces)`` of the last step, built once per step (the controller, the
+        scenario's recording and the user read them every step)."""
+        rec = self._force_records
+        if rec is None:
+            wrenches: dict[str, FloatArray] = {}
+            for g in self._grasps:
+                w = np.zeros(self._wrench_size)
+                lam = self._lam[g.rows]
+                w[: lam.size] = lam  # a point grasp: its force only
+                w.setflags(write=False)
+                wrenches[g.arm] = w
+            forces = {s.name: float(self._lam[s.row]) for s in self._rigid}
+            forces.update({e.name: float(self._elastic_f[k]) for k, e in enumerate(self._elastic)})
+            rec = self._force_records = (wrenches, forces)
+        return rec
 
     @property
     def penetrations(self) -> dict[str, float]:

@@ -331,6 +331,30 @@ def test_grasp_wrenches_balance_the_weight_of_a_held_box():
     assert np.abs(plant.v).max() < 1e-9
 
 
+
+def test_force_records_follow_every_step_and_cannot_be_edited_by_a_reader():
+    """The wrenches and surface forces are built once per step: each read after a step gives that step's
+    multipliers (never the previous step's), a reader's edit of the dict does not reach the next reader,
+    and the shared arrays are read-only."""
+    asm = two_arms_box()
+    q = two_arms_box_q(asm)
+    tau, _ = gravity_holding(asm, q)
+    plant = Plant(asm, 1e-3, q0=q)
+    assert all(np.all(w == 0.0) for w in plant.last_grasp_wrenches.values())  # before any step
+    rows = {g.arm: b.rows for b, g in zip(asm.constraint_blocks, asm.grasps, strict=True)}
+    for k in range(3):
+        plant.step(tau * (1.0 + 0.1 * k))  # a different torque each step: different forces
+        lam = plant.last_lambda
+        first = plant.last_grasp_wrenches
+        for arm, w in first.items():
+            np.testing.assert_array_equal(w, lam[rows[arm]])
+            with pytest.raises(ValueError, match="read-only"):
+                w[0] = 1.0
+        first.clear()
+        assert set(plant.last_grasp_wrenches) == set(rows)
+    plant.reset(q)
+    assert all(np.all(w == 0.0) for w in plant.last_grasp_wrenches.values())  # a reset forgets the forces
+
 # ---------------------------------------------------------------------------------------------- integration
 def test_seed_two_link_in_free_space_matches_rk4_of_the_closed_form_model():
     """Part I section 5: RK4 with the seed's step 0.005 s, the quadratic T_u (omega_f = 100), and a torque (gravity
