@@ -331,7 +331,6 @@ def test_grasp_wrenches_balance_the_weight_of_a_held_box():
     assert np.abs(plant.v).max() < 1e-9
 
 
-
 def test_force_records_follow_every_step_and_cannot_be_edited_by_a_reader():
     """The wrenches and surface forces are built once per step: each read after a step gives that step's
     multipliers (never the previous step's), a reader's edit of the dict does not reach the next reader,
@@ -354,6 +353,7 @@ def test_force_records_follow_every_step_and_cannot_be_edited_by_a_reader():
         assert set(plant.last_grasp_wrenches) == set(rows)
     plant.reset(q)
     assert all(np.all(w == 0.0) for w in plant.last_grasp_wrenches.values())  # a reset forgets the forces
+
 
 # ---------------------------------------------------------------------------------------------- integration
 def test_seed_two_link_in_free_space_matches_rk4_of_the_closed_form_model():
