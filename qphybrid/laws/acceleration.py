@@ -19,6 +19,7 @@ force ``f_cl`` in the coordinates of ``S``.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Callable, Mapping
 from typing import Any, ClassVar, Literal, NamedTuple, cast
@@ -30,15 +31,24 @@ from numpy.typing import ArrayLike, NDArray
 from formulations._checks import as_vector
 from formulations._linalg import cho_substitute, cholesky, product_upper, spd_solve
 from formulations.assembly import Assembly
+from formulations.constraint_kernel import _place
 from formulations.cooperative import check_part3_assembly
 from formulations.errors import NonFiniteError, ParameterError, ShapeError
 from formulations.grasp import grasp_matrix
 from formulations.jit import kernel
+from formulations.surfaces import Plane
 from qphybrid._checks import trusted
 from qphybrid.context import StepContext
 from qphybrid.laws.base import Demand, Law, check_same_model
 from qphybrid.laws.cooperative import internal_force_coordinates
-from qphybrid.laws.grasp_geometry import GraspGeometry, internal_force_basis, measured_wrenches, stack_wrenches
+from qphybrid.laws.grasp_geometry import (
+    GraspGeometry,
+    _fill_weld_basis,
+    _resplit,
+    internal_force_basis,
+    measured_wrenches,
+    stack_wrenches,
+)
 from qphybrid.laws.tangent import (
     SurfaceTangentTask,
     TaskLayout,
@@ -47,8 +57,18 @@ from qphybrid.laws.tangent import (
     tangent_measurement,
 )
 from qphybrid.laws.targets import ForceMotionTargets, Targets, cooperative_forces
-from qphybrid.laws.tasks import DesiredVector, OrientationTrajectory, TangentErrors, TangentTask, check_time
-from qphybrid.laws.trajectory import Trajectory
+from qphybrid.laws.tasks import (
+    ConstantOrientation,
+    DesiredVector,
+    OrientationPoint,
+    OrientationTrajectory,
+    TangentErrors,
+    TangentTask,
+    _tangent_errors,
+    check_time,
+    log3,
+)
+from qphybrid.laws.trajectory import PolynomialTrajectory, Trajectory, _polynomial_point
 from qphybrid.tasks import AccelerationTask, ObjectAccelerationTask
 
 __all__ = ["AccelerationSignals", "CooperativeAccelerationLaw", "SurfaceAccelerationLaw"]
@@ -281,6 +301,7 @@ class CooperativeAccelerationLaw(Law):
         self.states = self.targets.states
         self._no_force = np.zeros(0)
         self._last: AccelerationSignals | None = None
+        self._fused = _FusedStep.of(self)
 
     @property
     def n_actuated(self) -> int:
@@ -352,7 +373,69 @@ class CooperativeAccelerationLaw(Law):
         return self._evaluate(t, self.data, self.geometry.offsets(self.data), Fs, lam_)
 
     def update(self, t: float, m: StepContext, realization: str) -> Demand:
-        """The hard object task, ``lambda*`` and ``S f_cl*`` at the step's kinematics and measured forces."""
+        """The hard object task, ``lambda*`` and ``S f_cl*`` at the step's kinematics and measured forces.
+
+        The common case (welds, a plane or no surface, a :class:`PolynomialTrajectory`, constant
+        desired forces and orientation, the plant's wrenches) takes one compiled call,
+        :func:`_cooperative_step`; anything else, or anything that call refuses (a non-finite
+        value, a basis or ``Q Q^T`` not numerically positive definite), the general path, which
+        gives the same numbers or raises.
+        """
+        fu = self._fused
+        if fu is None or m.model is not fu.model or t.__class__ is not float or t - t != 0.0:
+            return self._update(t, m)
+        ws, sf, st = m.grasp_wrenches, m.surface_forces, self.states
+        try:
+            lam = float(sf["contact0"]) if fu.m else 0.0
+            if fu.pair:
+                w0, w1 = ws[fu.arms[0]], ws[fu.arms[1]]
+                if not (
+                    w0.__class__ is w1.__class__ is np.ndarray
+                    and w0.dtype == _F64 == w1.dtype
+                    and w0.shape == w1.shape == fu.full
+                ):
+                    return self._update(t, m)
+            else:
+                w0, w1 = stack_wrenches(self.geometry, ws), self._no_force
+        except (KeyError, TypeError, ValueError, AttributeError, IndexError):
+            return self._update(t, m)  # it names what is wrong
+        bound = m.constants.get(fu.key)
+        if bound is None or bound[0] is not self:
+            bound = fu.bind(self, m)
+            if bound is None:
+                return self._update(t, m)
+        tr = fu.trajectory
+        cur = st._current  # SampledStates.base, inline: idempotent at the same t, earlier t raises
+        if cur is not None and t != cur[0]:
+            if t < cur[0]:
+                return self._update(t, m)
+            st._anchor = cur
+        anchor = st._anchor
+        dt, e_prev = (0.0, st._initial["e_F"]) if anchor is None else (t - anchor[0], anchor[1]["e_F"])
+        W = m.internal_metric
+        r = m.grasp_offsets
+        Q, QWp = (m.grasp_matrix, m.generalized_inverse(W)) if W is not None else (_NO_MATRIX, _NO_MATRIX)
+        buf, kept = np.empty(fu.size), np.empty(self.l)
+        if tr.t0 is not fu.t0 or tr.hold is not fu.hold or not _cooperative_step(
+            t, dt, lam, tr.coefficients, fu.ints, fu.consts, self.targets.gains, bound[1], bound[2], bound[3],
+            r, Q, QWp, w0, w1, e_prev, buf, kept,
+        ):  # fmt: skip
+            return self._update(t, m)
+        kept.flags.writeable = False
+        st._current = (t, {"e_F": kept})
+        v = fu.views
+        xdd, e_t, e_F, F_star = buf[v[3]], buf[v[1]], buf[v[5]], buf[v[7]]
+        rec = _new(
+            AccelerationSignals,
+            (t, buf[v[0]], e_t, buf[v[2]], xdd, buf[v[4]], self._F_cl_d, e_F, buf[v[6]], F_star, buf[v[8]], None),
+        )
+        self._last = rec
+        task = _new_object(fu.task_type)
+        task.__dict__.update(fu.task_fields, target=xdd)
+        return _new(Demand, (rec, None, (task,), buf[v[10]] if fu.m else None, buf[v[9]], xdd, e_t, None, None, e_F))
+
+    def _update(self, t: float, m: StepContext) -> Demand:
+        """:meth:`update` without the compiled common case."""
         t = check_time(t)
         who = type(self).__name__
         Fs = measured_wrenches(self.geometry, m, who)
@@ -454,3 +537,248 @@ def _check_finite(rec: AccelerationSignals, who: str) -> None:
         value = getattr(rec, name)
         if not math.isfinite(value @ value) and not np.all(np.isfinite(value)):
             raise NonFiniteError(f"{who} produced a non-finite {name} {value.tolist()} at t={rec.t}")
+
+
+_new = tuple.__new__  # a NamedTuple from its fields in order, without its keyword __new__
+_new_object = object.__new__
+_NO_MATRIX = np.zeros((0, 0))
+_F64 = np.dtype(np.float64)
+
+
+class _FusedStep(NamedTuple):
+    """What :func:`_cooperative_step` needs of a :class:`CooperativeAccelerationLaw`, fixed at construction."""
+
+    model: pin.Model
+    m: int
+    pair: bool  # two arms: their wrenches go to the kernel as they are
+    arms: tuple[str, ...]
+    full: tuple[int]  # the shape of one arm's wrench
+    key: tuple[str, int]  # the law's entry in a context's constants (the frame memory it reads)
+    trajectory: PolynomialTrajectory
+    t0: float
+    hold: tuple[float, float] | None
+    ints: NDArray[np.intp]
+    consts: Vector
+    size: int
+    views: tuple[slice, ...]
+    task_type: type
+    task_fields: dict[str, Any]
+
+    @staticmethod
+    def of(law: CooperativeAccelerationLaw) -> _FusedStep | None:
+        """The fused step of ``law``, or None when its configuration is not the kernel's."""
+        asm, geo, task = law.assembly, law.geometry, law.task
+        tr = task.trajectory
+        planar = geo.planar
+        if (
+            not all(k == "weld" for k in geo.kinds)
+            or law._F_cl_d is None
+            or type(tr) is not PolynomialTrajectory
+            or (law.m and type(law.surface) is not Plane)
+            or (not planar and type(task.orientation) is not ConstantOrientation)
+        ):
+            return None
+        n, nf, nr, na = law.n_t, law.l, geo.n_rows, len(geo.arms)
+        fr = asm.model.frames[asm.object_frame]
+        o = (
+            task.orientation(0.0)
+            if task.orientation is not None
+            else OrientationPoint(np.eye(3), np.zeros(3), np.zeros(3))
+        )
+        Tt = law.surface.tangent_jacobian(np.zeros(3)) if law.surface is not None else np.zeros((2, 3))
+        local = np.r_[fr.placement.rotation.reshape(-1, order="F"), fr.placement.translation]
+        hold = tr.hold
+        lo, hi = hold if hold is not None else (-math.inf, math.inf)
+        consts = np.concatenate(([tr.t0, lo, hi], o.R.ravel(), o.omega, o.omega_dot, local, Tt.ravel(), law._F_cl_d))
+        head = [law.layout.n_positions, law.layout.angular, law.m, law.m_c, nr, na, int(fr.parentJoint)]
+        ints = np.array(head + list(geo.from_constraint) + list(geo.to_qp), dtype=np.intp)
+        cuts = [int(x) for x in np.cumsum([0, n, n, n, n, nf, nf, nf, nf, nr, nr])]
+        views = tuple(slice(a, b) for a, b in itertools.pairwise(cuts))
+        views += (slice(cuts[7] + law.m_c, cuts[8]),)  # lambda*: the last m entries of F*
+        if law.m:
+            assert law.surface is not None
+            fields: dict[str, Any] = dict(
+                frame="contact0", surface=law.surface, layout=law.layout, weight=1.0, hard=True
+            )
+            task_type: type = SurfaceTangentTask
+        else:
+            fields, task_type = dict(rows=None, weight=1.0, hard=True), ObjectAccelerationTask
+        d_o = 3 if planar else 6
+        return _FusedStep(
+            asm.model, law.m, na == 2, tuple(geo.arms), (d_o,), ("CooperativeAccelerationLaw", id(law)),
+            tr, tr.t0, hold, ints, consts, int(cuts[-1]), views, task_type, fields,
+        )  # fmt: skip
+
+    def bind(self, law: CooperativeAccelerationLaw, m: StepContext) -> tuple[Any, ...] | None:
+        """``(law, oMi, v, contact row)``: the context's frame memory the kernel reads (None: it has none)."""
+        table = m.kernel.table
+        if table is None or not m.nc:
+            return None
+        row = table.index.get(law.frame, -1) if self.m else 0
+        if row < 0:
+            return None
+        point = table.motions[row] if self.m else table.motions[0]
+        bound = m.constants[self.key] = (law, table.memory.oMi, table.memory.v, point)
+        return bound
+
+
+@kernel
+def _cooperative_step(
+    t: float,
+    dt: float,
+    lam: float,
+    c: Matrix,
+    ints: NDArray[np.intp],
+    consts: Vector,
+    gains: Vector,
+    oMi: Matrix,
+    v: Matrix,
+    point: Vector,
+    r: Matrix,
+    Q: Matrix,
+    QWp: Matrix,
+    w0: Vector,
+    w1: Vector,
+    e_prev: Vector,
+    buf: Vector,
+    kept: Vector,
+) -> bool:
+    """One step of :class:`CooperativeAccelerationLaw` (Part III eqs 33, 41-44) in its common case, compiled.
+
+    The general path's numbers in one call: the object's tangent errors (:meth:`TangentTask.errors` with the
+    trajectory ``c`` of a :class:`PolynomialTrajectory`, ``t0, hold`` in ``consts``, and a constant orientation)
+    from the joint memory ``oMi, v`` (the object frame's placement and twist, as ``pin.updateFramePlacement``
+    and ``pin.getFrameVelocity``) and the contact's row ``point`` of the frame table (a plane's ``phi_t``,
+    Part II eq 8); ``F_s`` from the wrenches ``w0, w1`` (or the stack ``w0``) re-split in the metric
+    (:func:`~qphybrid.laws.grasp_geometry._resplit`, when ``QWp`` has rows); ``f_cl = (S^T S)^-1 S^T F_s`` with
+    the weld basis ``S`` at the offsets ``r``; the targets of :func:`~qphybrid.laws.targets._targets` with the
+    integral advanced by ``dt`` from ``e_prev``; ``S f_cl*`` and its constraint-order copy.  Writes the record
+    (``x_t, e_t, ed_t, xdd_t*, F_cl, e_F, its integral, F*, S f_cl*, f_int``) into ``buf`` and the integral into
+    ``kept``; False, the states untouched, when a wrench, ``xdd_t*`` or ``F*`` is not finite or a
+    factorization fails (the caller then takes the general path).
+    """
+    k, ang, m, mc, nr, na, j = ints[0], ints[1], ints[2], ints[3], ints[4], ints[5], ints[6]
+    n, ln = k + ang, mc + m
+    # the object frame's placement (oMi jMf, as FrameTable) and its world twist
+    L = consts[18:30]
+    Rj, vj = oMi[j], v[j]
+    M = np.empty(12)
+    _place(Rj, L, M)
+    R = np.empty((3, 3))
+    for a in range(3):
+        for b in range(3):
+            R[a, b] = M[3 * b + a]
+    wx, wy, wz = vj[3], vj[4], vj[5]
+    omega = np.empty(3)
+    for a in range(3):
+        omega[a] = Rj[a] * wx + Rj[3 + a] * wy + Rj[6 + a] * wz
+    positions = np.empty(k)
+    xd_t = np.empty(n)
+    if m:  # a plane's phi_t = T^T p and its rate T^T pdot (planar: the x-y components)
+        Tt = consts[30:36]
+        px, py, pz, vx, vy, vz = point[6], point[7], point[8], point[9], point[10], point[11]
+        for i in range(k):
+            positions[i] = Tt[3 * i] * px + Tt[3 * i + 1] * py + Tt[3 * i + 2] * pz
+            if ang == 1:
+                xd_t[i] = Tt[3 * i] * vx + Tt[3 * i + 1] * vy
+            else:
+                xd_t[i] = Tt[3 * i] * vx + Tt[3 * i + 1] * vy + Tt[3 * i + 2] * vz
+    else:  # the object frame's origin and its velocity R (v_l + w x r)
+        rx, ry, rz = L[9], L[10], L[11]
+        ux = vj[0] + (wy * rz - wz * ry)
+        uy = vj[1] + (wz * rx - wx * rz)
+        uz = vj[2] + (wx * ry - wy * rx)
+        for i in range(k):
+            positions[i] = M[9 + i]
+            xd_t[i] = Rj[i] * ux + Rj[3 + i] * uy + Rj[6 + i] * uz
+    if ang == 1:
+        xd_t[k] = omega[2]
+    else:
+        for i in range(3):
+            xd_t[k + i] = omega[i]
+    # the desired motion (PolynomialTrajectory.__call__)
+    t0, lo, hi = consts[0], consts[1], consts[2]
+    P = np.empty((3, c.shape[1]))
+    if lo <= t <= hi:
+        _polynomial_point(t - t0, c, P)
+    else:
+        _polynomial_point(min(max(t, lo), hi) - t0, c, P)
+        P[1:] = 0.0
+    rows = np.empty((5, n))
+    if ang == 1:
+        theta = np.arctan2(R[1, 0], R[0, 0])
+        angle = np.empty(2)
+        angle[0] = theta
+        angle[1] = (theta - P[0, k] + np.pi) % (2.0 * np.pi) - np.pi
+        _tangent_errors(positions, angle, False, P[0], P[1], P[2], xd_t, angle[:0], angle[:0], rows)
+    else:
+        R_d = np.empty((3, 3))
+        for a in range(3):
+            for b in range(3):
+                R_d[a, b] = consts[3 + 3 * a + b]
+        logs = np.empty(6)
+        log3(R, logs[:3])
+        log3(R @ R_d.T, logs[3:])
+        _tangent_errors(positions, logs, True, P[0], P[1], P[2], xd_t, consts[12:15], consts[15:18], rows)
+    # the measured F_s in arm order (finite), re-split in the metric
+    Fs = np.empty(nr)
+    if w1.shape[0] == 0:
+        for i in range(nr):
+            Fs[i] = w0[i]
+    else:
+        d = nr // 2
+        for i in range(d):
+            Fs[i] = w0[i]
+            Fs[d + i] = w1[i]
+    for i in range(nr):
+        if not np.isfinite(Fs[i]):
+            return False
+    to_qp = ints[7 + na : 7 + na + nr]
+    if QWp.shape[0] > 0:
+        split = np.empty(nr)
+        if not _resplit(Fs, to_qp, Q, QWp, split):
+            return False
+        Fs = split
+    # S at the offsets (arm order), f_cl = (S^T S)^-1 S^T F_s, F_cl = [f_cl; lambda]
+    dim = r.shape[1]
+    ra = np.empty((na, dim))
+    for a in range(na):
+        for b in range(dim):
+            ra[a, b] = r[ints[7 + a], b]
+    S = np.zeros((nr, mc))
+    _fill_weld_basis(ra, S)
+    o = 4 * n
+    F = buf[o : o + ln]
+    if m:
+        F[mc] = lam
+    if not _basis_coordinates(S, Fs, F):
+        return False
+    # the record's rows and the targets (as _targets)
+    for i in range(3 * n):
+        buf[i] = rows[i // n, i % n]
+    F_d = consts[36 : 36 + ln]
+    for i in range(n):
+        buf[3 * n + i] = rows[4, i] - gains[n + i] * rows[2, i] - gains[i] * rows[1, i]
+    ef, ei, fs = buf[o + ln : o + 2 * ln], buf[o + 2 * ln : o + 3 * ln], buf[o + 3 * ln : o + 4 * ln]
+    for i in range(ln):
+        e = F[i] - F_d[i]
+        ef[i] = e
+        ei[i] = e_prev[i] + dt * e
+        fs[i] = F_d[i] - gains[2 * n + i] * ei[i]
+        kept[i] = ei[i]
+    for i in range(n):
+        if not np.isfinite(buf[3 * n + i]):
+            return False
+    for i in range(ln):
+        if not np.isfinite(fs[i]):
+            return False
+    # S f_cl* (arm order) and in constraint order
+    o += 4 * ln
+    for i in range(nr):
+        acc = 0.0
+        for a in range(mc):
+            acc += S[i, a] * fs[a]
+        buf[o + i] = acc
+    for i in range(nr):
+        buf[o + nr + i] = buf[o + to_qp[i]]
+    return True

@@ -53,9 +53,11 @@ class ForceMotionTargets:
     """
 
     def __init__(self, who: str, n_t: int, n_f: int, *, k_p: ArrayLike, k_v: ArrayLike, k_f: ArrayLike, e0: Vector):
-        self.k_p = diagonal_gain(k_p, n_t, "k_p")
-        self.k_v = diagonal_gain(k_v, n_t, "k_v")
-        self.k_f = diagonal_gain(k_f, n_f, "k_f")
+        #: ``[k_p; k_v; k_f]`` in one array; :attr:`k_p`, :attr:`k_v`, :attr:`k_f` are views of it
+        self.gains = np.concatenate(
+            (diagonal_gain(k_p, n_t, "k_p"), diagonal_gain(k_v, n_t, "k_v"), diagonal_gain(k_f, n_f, "k_f"))
+        )
+        self.k_p, self.k_v, self.k_f = self.gains[:n_t], self.gains[n_t : 2 * n_t], self.gains[2 * n_t :]
         self.states = SampledStates(who, {"e_F": np.asarray(e0, dtype=float)})
 
     def __call__(self, t: float, err: TangentErrors, force: Vector, force_d: Vector) -> Targets:
