@@ -430,7 +430,7 @@ class CooperativeAccelerationLaw(Law):
             (t, buf[v[0]], e_t, buf[v[2]], xdd, buf[v[4]], self._F_cl_d, e_F, buf[v[6]], F_star, buf[v[8]], None),
         )
         self._last = rec
-        task = _new_object(fu.task_type)
+        task: Any = _new_object(fu.task_type)
         task.__dict__.update(fu.task_fields, target=xdd)
         return _new(Demand, (rec, None, (task,), buf[v[10]] if fu.m else None, buf[v[9]], xdd, e_t, None, None, e_F))
 
