@@ -245,11 +245,11 @@ class StepContext:
         A constraint frame's are those the step's constraint rows were read from (views, valid for
         this step); any other frame's come from Pinocchio (which also updates ``data.oMf[frame]``).
         """
-        k = self._table_row(frame)
-        if k >= 0:
-            table = self.kernel.table
-            assert table is not None  # k >= 0
-            return table.jacobians[k], table.motions[k, :6]
+        table = self.kernel.table
+        if table is not None and self.nc:  # as _table_row
+            k = table.index.get(frame, -1)
+            if k >= 0:
+                return table.jacobians[k], table.motions[k, :6]
         return self.frame_jacobian(frame), self.frame_acceleration(frame)
 
     def surface_point(self, frame: int, surface: Surface) -> tuple[Array, Array, SurfacePoint]:

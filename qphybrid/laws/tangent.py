@@ -26,7 +26,7 @@ from formulations._checks import as_vector
 from formulations.assembly import Assembly
 from formulations.errors import ParameterError, UnknownNameError
 from formulations.jit import kernel
-from formulations.surfaces import Surface
+from formulations.surfaces import Plane, Surface
 from qphybrid.context import StepContext
 from qphybrid.laws.tasks import TangentErrors, TangentTask
 from qphybrid.tasks import AccelerationTask, TaskContext, TaskRows
@@ -175,30 +175,52 @@ class SurfaceTangentTask(AccelerationTask):
         object.__setattr__(self, "hard", bool(self.hard))
 
     def evaluate(self, ctx: TaskContext) -> TaskRows:
-        """The task's rows at the state of ``ctx`` (frame Jacobian, classical drift, surface curvature)."""
-        model = ctx.model
+        """The task's rows at the state of ``ctx`` (frame Jacobian, classical drift, surface curvature).
+
+        A :class:`~formulations.surfaces.Plane`'s ``J_t`` is constant and its drift zero: its rows
+        ``T`` are kept in ``ctx.constants`` and no surface point is evaluated.
+        """
+        surface, layout = self.surface, self.layout
         fid = ctx.frame_id(self.frame)
         J6, acc = ctx.frame_motion(fid)  # a rigid contact's: read once per step with the constraint rows
-        _, _, sp = ctx.surface_point(fid, self.surface)
-        Tj = sp.tangent_jacobian
-        assert Tj is not None and sp.tangent_drift is not None  # has_tangent checked
-        if Tj.flags.writeable:  # a curved surface: J_t moves with the point
-            T = _tangent_rows(self.layout, Tj)
-        else:  # a plane's constant J_t (read-only): its rows once
-            key = ("tangent rows", self.layout, id(Tj))
-            hit = ctx.constants.get(key)
-            if hit is None or hit[0] is not Tj:
-                hit = ctx.constants[key] = (Tj, _tangent_rows(self.layout, Tj))
-            T = hit[1]
-        dim = self.layout.dim
+        key = ("surface task", fid, layout, id(surface))
+        hit = ctx.constants.get(key)
+        if hit is None or hit[0] is not surface:
+            hit = ctx.constants[key] = _task_constants(ctx, fid, surface, layout)
+        T, drift = hit[1], hit[2]
+        if T is None:  # not a plane: J_t and its drift at the point
+            _, _, sp = ctx.surface_point(fid, surface)
+            Tj, drift = sp.tangent_jacobian, sp.tangent_drift
+            assert Tj is not None and drift is not None  # has_tangent checked
+            if Tj.flags.writeable:  # a curved surface: J_t moves with the point
+                T = _tangent_rows(layout, Tj)
+            else:  # a constant J_t (read-only): its rows once
+                rows_key = ("tangent rows", layout, id(Tj))
+                rows = ctx.constants.get(rows_key)
+                if rows is None or rows[0] is not Tj:
+                    rows = ctx.constants[rows_key] = (Tj, _tangent_rows(layout, Tj))
+                T = rows[1]
+        dim = T.shape[0]  # layout.dim
         J, b = np.empty((dim, J6.shape[1])), np.empty(dim)
-        _tangent_task_rows(T, J6, acc, sp.tangent_drift, self.layout.n_positions, self.target, J, b)
-        object_only = ctx.constants.get(("object only", fid))
-        if object_only is None:
-            parent = model.frames[fid].parentJoint
-            object_only = bool(ctx.object_root and parent == ctx.assembly.object_joint)
-            ctx.constants[("object only", fid)] = object_only
-        return TaskRows(J, b, None, object_only)
+        _tangent_task_rows(T, J6, acc, drift, layout.n_positions, self.target, J, b)
+        return _new(TaskRows, (J, b, None, hit[3]))
+
+
+_new = tuple.__new__  # a NamedTuple from its fields in order
+
+
+def _task_constants(
+    ctx: TaskContext, fid: int, surface: Surface, layout: TaskLayout
+) -> tuple[Surface, Matrix | None, Vector, bool]:
+    """``(surface, T, tangent drift, object only)`` of a :class:`SurfaceTangentTask` (``T`` None: not a plane,
+    whose ``T`` and drift come from the surface point)."""
+    parent = ctx.model.frames[fid].parentJoint
+    object_only = bool(ctx.object_root and parent == ctx.assembly.object_joint)
+    if type(surface) is not Plane:
+        return surface, None, np.zeros(2), object_only
+    T = _tangent_rows(layout, surface.tangent_jacobian(np.zeros(3)))
+    T.flags.writeable = False
+    return surface, T, np.zeros(2), object_only
 
 
 def tangent_measurement(
