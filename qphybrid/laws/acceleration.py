@@ -712,13 +712,13 @@ def _cooperative_step(
         angle[1] = (theta - P[0, k] + np.pi) % (2.0 * np.pi) - np.pi
         _tangent_errors(positions, angle, False, P[0], P[1], P[2], xd_t, angle[:0], angle[:0], rows)
     else:
-        R_d = np.empty((3, 3))
+        RRd = np.empty((3, 3))  # R R_d^T, R_d row-major in consts
         for a in range(3):
             for b in range(3):
-                R_d[a, b] = consts[3 + 3 * a + b]
+                RRd[a, b] = R[a, 0] * consts[3 + 3 * b] + R[a, 1] * consts[4 + 3 * b] + R[a, 2] * consts[5 + 3 * b]
         logs = np.empty(6)
         log3(R, logs[:3])
-        log3(R @ R_d.T, logs[3:])
+        log3(RRd, logs[3:])
         _tangent_errors(positions, logs, True, P[0], P[1], P[2], xd_t, consts[12:15], consts[15:18], rows)
     # the measured F_s in arm order (finite), re-split in the metric
     Fs = np.empty(nr)
