@@ -133,7 +133,10 @@ class StepContext:
         """``Q_s`` at this step's offsets, columns in constraint order (seed Part III eqs 8-9, sign corrected)."""
         Q = self._cache.get("Q")
         if Q is None:
-            Q = self._cache["Q"] = grasp_matrix_unchecked(self.grasp_offsets, self.grasp_kinds)
+            r = self._cache.get("r")  # as grasp_offsets
+            if r is None:
+                r = self._cache["r"] = self.kernel.grasp_offsets()
+            Q = self._cache["Q"] = grasp_matrix_unchecked(r, self.grasp_kinds)
         return Q
 
     def generalized_inverse(self, W: Array | None = None) -> Array:

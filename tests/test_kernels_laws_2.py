@@ -222,7 +222,7 @@ def test_what_the_kernel_refuses_takes_the_general_path():
     nan_r = np.full_like(ctx.grasp_offsets, np.nan)
     buf, kept = np.empty(fu.size), np.full(law.l, 7.0)
     tr = law.task.trajectory
-    args = (fu.ints, fu.consts, law.targets.gains, bound[1], bound[2], bound[3], nan_r, np.zeros((0, 0)))
+    args = (fu.ints, fu.consts, law.targets.gains, *bound, nan_r, np.zeros((0, 0)))
     e0 = np.zeros(law.l)
     assert not _cooperative_step(
         0.1, 0.0, 1.0, tr.coefficients, *args, np.zeros((0, 0)), w["left"], w["right"], e0, buf, kept

@@ -399,11 +399,11 @@ class CooperativeAccelerationLaw(Law):
                 w0, w1 = stack_wrenches(self.geometry, ws), self._no_force
         except (KeyError, TypeError, ValueError, AttributeError, IndexError):
             return self._update(t, m)  # it names what is wrong
-        bound = m.constants.get(fu.key)
-        if bound is None or bound[0] is not self:
+        bound = m.constants.get(self)  # the context's frame memory, once per context
+        if bound is None:
             bound = fu.bind(self, m)
-            if bound is None:
-                return self._update(t, m)
+        if not bound:
+            return self._update(t, m)
         tr = fu.trajectory
         cur = st._current  # SampledStates.base, inline: idempotent at the same t, earlier t raises
         if cur is not None and t != cur[0]:
@@ -417,7 +417,7 @@ class CooperativeAccelerationLaw(Law):
         Q, QWp = (m.grasp_matrix, m.generalized_inverse(W)) if W is not None else (_NO_MATRIX, _NO_MATRIX)
         buf, kept = np.empty(fu.size), np.empty(self.l)
         if tr.t0 is not fu.t0 or tr.hold is not fu.hold or not _cooperative_step(
-            t, dt, lam, tr.coefficients, fu.ints, fu.consts, self.targets.gains, bound[1], bound[2], bound[3],
+            t, dt, lam, tr.coefficients, fu.ints, fu.consts, self.targets.gains, bound[0], bound[1], bound[2],
             r, Q, QWp, w0, w1, e_prev, buf, kept,
         ):  # fmt: skip
             return self._update(t, m)
@@ -553,7 +553,6 @@ class _FusedStep(NamedTuple):
     pair: bool  # two arms: their wrenches go to the kernel as they are
     arms: tuple[str, ...]
     full: tuple[int]  # the shape of one arm's wrench
-    key: tuple[str, int]  # the law's entry in a context's constants (the frame memory it reads)
     trajectory: PolynomialTrajectory
     t0: float
     hold: tuple[float, float] | None
@@ -605,20 +604,17 @@ class _FusedStep(NamedTuple):
             fields, task_type = dict(rows=None, weight=1.0, hard=True), ObjectAccelerationTask
         d_o = 3 if planar else 6
         return _FusedStep(
-            asm.model, law.m, na == 2, tuple(geo.arms), (d_o,), ("CooperativeAccelerationLaw", id(law)),
+            asm.model, law.m, na == 2, tuple(geo.arms), (d_o,),
             tr, tr.t0, hold, ints, consts, int(cuts[-1]), views, task_type, fields,
         )  # fmt: skip
 
-    def bind(self, law: CooperativeAccelerationLaw, m: StepContext) -> tuple[Any, ...] | None:
-        """``(law, oMi, v, contact row)``: the context's frame memory the kernel reads (None: it has none)."""
+    def bind(self, law: CooperativeAccelerationLaw, m: StepContext) -> tuple[Any, ...]:
+        """``(oMi, v, contact row)``, the context's frame memory the kernel reads, kept in ``m.constants[law]``
+        (empty when the context has none: the general path)."""
         table = m.kernel.table
-        if table is None or not m.nc:
-            return None
-        row = table.index.get(law.frame, -1) if self.m else 0
-        if row < 0:
-            return None
-        point = table.motions[row] if self.m else table.motions[0]
-        bound = m.constants[self.key] = (law, table.memory.oMi, table.memory.v, point)
+        row = -1 if table is None or not m.nc else table.index.get(law.frame, -1) if self.m else 0
+        bound = () if table is None or row < 0 else (table.memory.oMi, table.memory.v, table.motions[row])
+        m.constants[law] = bound
         return bound
 
 
