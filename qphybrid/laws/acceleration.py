@@ -505,19 +505,10 @@ def _tangent_task(frame: str, surface: Any, layout: TaskLayout, target: Vector) 
 def _signals(
     t: float, err: TangentErrors, force: Vector, tg: Targets, internal: Vector | None, x_f: float | None
 ) -> AccelerationSignals:
-    return AccelerationSignals(
-        t=t,
-        x_t=err.x_t,
-        e_t=err.e_t,
-        ed_t=err.ed_t,
-        xdd_t_star=tg.xdd_t,
-        force=force,
-        force_d=tg.force_d,
-        e_force=tg.e_force,
-        e_force_integral=tg.e_integral,
-        force_star=tg.force_star,
-        internal_wrench_star=internal,
-        x_f=x_f,
+    x_t, e_t, ed_t = err[:3]
+    xdd, force_d, e_force, e_integral, force_star = tg
+    return _new(
+        AccelerationSignals, (t, x_t, e_t, ed_t, xdd, force, force_d, e_force, e_integral, force_star, internal, x_f)
     )
 
 
@@ -533,9 +524,11 @@ class _GraspTerms(NamedTuple):
 
 
 def _check_finite(rec: AccelerationSignals, who: str) -> None:
-    for name in ("xdd_t_star", "force_star"):
-        value = getattr(rec, name)
-        if not math.isfinite(value @ value) and not np.all(np.isfinite(value)):
+    xdd, force = rec.xdd_t_star, rec.force_star
+    if math.isfinite(xdd @ xdd + force @ force):  # both finite (else NaN, inf or an overflow: look closer)
+        return
+    for name, value in (("xdd_t_star", xdd), ("force_star", force)):
+        if not np.all(np.isfinite(value)):
             raise NonFiniteError(f"{who} produced a non-finite {name} {value.tolist()} at t={rec.t}")
 
 

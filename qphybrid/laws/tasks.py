@@ -315,10 +315,11 @@ class TangentTask:
             assert self.orientation is not None
             o = self.orientation(t)
             _spatial_errors(positions, R, o.R, p.q, p.qd, p.qdd, xd_t, o.omega, o.omega_dot, out)
-        return TangentErrors(out[0], out[1], out[2], out[3], out[4])
+        return _new(TangentErrors, tuple(out))
 
 
 _NONE = np.zeros(0)
+_new = tuple.__new__  # a NamedTuple from its fields in order
 
 
 @kernel
