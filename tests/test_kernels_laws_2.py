@@ -228,3 +228,29 @@ def test_what_the_kernel_refuses_takes_the_general_path():
         0.1, 0.0, 1.0, tr.coefficients, *args, np.zeros((0, 0)), w["left"], w["right"], e0, buf, kept
     )
     np.testing.assert_array_equal(kept, 7.0)
+
+
+def test_a_planes_tangent_task_rows_are_the_generic_surfaces():
+    """SurfaceTangentTask on a Plane (rows kept in the context, no surface point) equals the same plane given as
+    a generic CasADi Surface (J_t and its drift at the point, Part II eqs 10-11, 25)."""
+    import casadi
+
+    from formulations.surfaces import Surface
+    from qphybrid.laws.tangent import SurfaceTangentTask
+
+    asm, q0 = _table()
+    plane = asm.contacts[0].surface
+    n, T, d = casadi.DM(plane.plane_normal), casadi.DM(plane.tangent_basis), plane.offset
+    generic = Surface(lambda p: casadi.dot(n, p) - d, lambda p: casadi.mtimes(T.T, p), name="generic")
+    qp = HybridQP(asm)
+    rng = np.random.default_rng(1)
+    law = _law(asm, q0)
+    for t in (0.1, 0.2):
+        ctx = _context(qp, asm, q0, t, rng)
+        target = rng.normal(size=law.layout.dim)
+        rows = [
+            SurfaceTangentTask("contact0", s, law.layout, target, hard=True).evaluate(ctx) for s in (plane, generic)
+        ]
+        np.testing.assert_allclose(rows[0].J, rows[1].J, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(rows[0].b, rows[1].b, rtol=1e-12, atol=1e-12)
+        assert rows[0][2:] == rows[1][2:]
