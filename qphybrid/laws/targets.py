@@ -30,6 +30,7 @@ from qphybrid.laws.tasks import DesiredVector, SampledStates, TangentErrors, dia
 
 Vector = NDArray[np.float64]
 Target = ArrayLike | Callable[[float], ArrayLike]
+_new = tuple.__new__  # a NamedTuple from its fields in order, without its keyword __new__
 
 __all__ = ["CooperativeForces", "ForceMotionTargets", "Targets", "cooperative_forces"]
 
@@ -53,9 +54,11 @@ class ForceMotionTargets:
     """
 
     def __init__(self, who: str, n_t: int, n_f: int, *, k_p: ArrayLike, k_v: ArrayLike, k_f: ArrayLike, e0: Vector):
-        self.k_p = diagonal_gain(k_p, n_t, "k_p")
-        self.k_v = diagonal_gain(k_v, n_t, "k_v")
-        self.k_f = diagonal_gain(k_f, n_f, "k_f")
+        #: ``[k_p; k_v; k_f]`` in one array; :attr:`k_p`, :attr:`k_v`, :attr:`k_f` are views of it
+        self.gains = np.concatenate(
+            (diagonal_gain(k_p, n_t, "k_p"), diagonal_gain(k_v, n_t, "k_v"), diagonal_gain(k_f, n_f, "k_f"))
+        )
+        self.k_p, self.k_v, self.k_f = self.gains[:n_t], self.gains[n_t : 2 * n_t], self.gains[2 * n_t :]
         self.states = SampledStates(who, {"e_F": np.asarray(e0, dtype=float)})
 
     def __call__(self, t: float, err: TangentErrors, force: Vector, force_d: Vector) -> Targets:
@@ -78,7 +81,7 @@ class ForceMotionTargets:
             forces,
         )
         self.states.accept(t, {"e_F": forces[1]})
-        return Targets(xdd_t, force_d, forces[0], forces[1], forces[2])
+        return _new(Targets, (xdd_t, force_d, forces[0], forces[1], forces[2]))
 
     def reset(self) -> None:
         """The integral back to its initial value."""
