@@ -313,7 +313,11 @@ class Layout:
         self._actuated = elim.ctx.joint_columns(None)  # the context's own array, the same object every step
         #: ``(name, columns of z)`` of each soft term's slacks (:attr:`soft_groups` moved by ``nz0``)
         self.slack_columns = [(name, slice(nz0 + sl.start, nz0 + sl.stop)) for name, sl in self.soft_groups]
-        self._fills = [(term.fill, w) for term, w in zip(terms, self.writers, strict=True)]
+        #: the columns of every slack (they are consecutive)
+        self.slack_span = slice(nz0, nz0 + n_soft)
+        # the terms' bound fill methods, paired with their writers once (a term whose rows are all written
+        # by prepare has nothing to fill)
+        self._fills = [(term.fill, w) for term, w in zip(terms, self.writers, strict=True) if term.fills]
 
     def arm_block(self, cols: IntArray) -> bool:
         """``cols`` are the arm accelerations ``0..n_act-1`` in order (the usual posture task)."""
@@ -336,5 +340,16 @@ class Layout:
 
     def fill(self, ctx: Any, command: Command) -> None:
         """Every term's rows at this step."""
-        for fill, w in self._fills:  # the terms' bound fill methods, paired with their writers once
+        for fill, w in self._fills:
+            fill(w, ctx, command)
+
+    def step(self, ctx: Any, command: Command) -> None:
+        """:meth:`begin` then :meth:`fill`: the problem of this step."""
+        prob = self.problem
+        prob.P[:] = self.P_base
+        prob.q[:] = self.q_base
+        self._tau_map = None
+        if self.elim.n_dyn:
+            self.elim.dynamics_rows(self.dyn_A, self.dyn_b)
+        for fill, w in self._fills:
             fill(w, ctx, command)

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
+from itertools import compress
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -207,6 +209,9 @@ class Solution:
         solve_time: the backend's time (seconds); ``step_time``: the whole ``solve`` call.
         solver, status, iterations, objective: from the backend.
         result: the raw :class:`~qphybrid.solvers.QPResult` (its ``x`` is in the QP's variables).
+
+    :attr:`active_limits`, :attr:`active_joint_limits` and :attr:`max_slack` are computed once, on
+    first use (:meth:`HybridQP.solve` knows them already in the usual case).
     """
 
     tau: Array
@@ -229,23 +234,23 @@ class Solution:
     objective: float
     result: QPResult = field(repr=False)
 
-    @property
+    @cached_property
     def active_limits(self) -> tuple[str, ...]:
         """Names of the joints whose torque is at a limit."""
         flags = self.limit_active.tolist()  # Python ints: cheaper to test than NumPy scalars
         if not any(flags):
             return ()
-        return tuple(n for n, a in zip(self.joint_names, flags, strict=True) if a)
+        return _named(self.joint_names, flags)
 
-    @property
+    @cached_property
     def active_joint_limits(self) -> tuple[str, ...]:
         """Names of the joints whose acceleration is at a joint-limit bound (position or velocity)."""
         names, flags = self.joint_limit_names, self.joint_limit_active.tolist()
         if len(flags) == len(names) and not any(flags):  # the usual case
             return ()
-        return tuple(n for n, a in zip(names, flags, strict=True) if a)
+        return _named(names, flags)
 
-    @property
+    @cached_property
     def max_slack(self) -> float:
         """The largest slack (0 when every soft inequality holds)."""
         best = 0.0
@@ -272,3 +277,10 @@ class Solution:
     def internal_force(self, metric: str = "pinv", M: ArrayLike | None = None, W: ArrayLike | None = None) -> Array:
         """The internal part of the grasp wrenches in ``metric`` (:func:`formulations.grasp.internal_force`)."""
         return internal_force(self.F_s, self.grasp_matrix(), metric, M=M, W=W)
+
+
+def _named(names: tuple[str, ...], flags: list[int]) -> tuple[str, ...]:
+    """The names whose flag is non-zero (one flag per name, else ``ValueError``)."""
+    if len(names) != len(flags):
+        raise ValueError(f"{len(flags)} limit flags for {len(names)} joint names")
+    return tuple(compress(names, flags))

@@ -180,6 +180,67 @@ def _decode(
     return qdd, tau
 
 
+@kernel
+def _decode_step(
+    z: Array,
+    M_a: Array,
+    h_a: Array,
+    J_aT: Array,
+    K: Array,
+    k0: Array,
+    lam0: int,
+    reduced: bool,
+    box: Array,
+    vx: NDArray[np.intp],
+    jl: Array,
+    out: Array,
+    flags: NDArray[np.int8],
+) -> tuple[int, int]:
+    """:func:`_decode` into ``out = [qdd (nv); tau]``, and the flags of the bounds the solution is at (compiled).
+
+    ``qdd`` is ``z[:nv]`` unless ``reduced``.  ``flags = [torque (n_act); joint limits]``: ``-1``
+    where ``tau_i <= box[0, i]`` (it wins), ``+1`` where ``tau_i >= box[1, i]``; ``+1`` where
+    ``qdd[vx_k] >= jl[3, k]``, ``-1`` where ``qdd[vx_k] <= jl[2, k]`` (both: 0); else 0 (the
+    thresholds of :attr:`qphybrid.command.Solution.limit_active` and
+    :meth:`qphybrid.terms.JointLimitBounds.active`).  Returns the number of non-zero flags of each.
+    """
+    na, nq = M_a.shape
+    nc = K.shape[1]
+    nv = out.shape[0] - na
+    for i in range(nv):
+        if reduced and i >= na:
+            acc = 0.0
+            for c in range(nc):
+                acc += K[i - na, c] * z[lam0 + c]
+            out[i] = acc + k0[i - na]
+        else:
+            out[i] = z[i]
+    n_tau = 0
+    for i in range(na):
+        acc = 0.0
+        for j in range(nq):
+            acc += M_a[i, j] * z[j]
+        lam_part = 0.0
+        for c in range(nc):
+            lam_part += J_aT[i, c] * z[lam0 + c]
+        t = (acc + h_a[i]) - lam_part
+        out[nv + i] = t
+        f = 0
+        if t <= box[0, i]:
+            f = -1
+        elif t >= box[1, i]:
+            f = 1
+        flags[i] = f
+        n_tau += f != 0
+    n_jl = 0
+    for k in range(vx.shape[0]):
+        x = out[vx[k]]
+        f = (1 if x >= jl[3, k] else 0) - (1 if x <= jl[2, k] else 0)
+        flags[na + k] = f
+        n_jl += f != 0
+    return n_tau, n_jl
+
+
 def object_inverse_inertia(assembly: Assembly) -> Array | None:
     """``M_uu^-1`` if the unactuated coordinates are one root body (then ``M_au = 0`` and ``M_uu`` is constant).
 

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
+from itertools import compress
 from typing import Any
 
 import numpy as np
@@ -46,7 +47,7 @@ from formulations.assembly import Assembly
 from formulations.errors import ParameterError, ShapeError
 from formulations.jit import kernel
 from formulations.limits import JointLimits
-from qphybrid._checks import _states, trusted
+from qphybrid._checks import _states
 from qphybrid.assembler import Layout
 from qphybrid.command import (
     Command,
@@ -57,7 +58,7 @@ from qphybrid.command import (
     Weights,
 )
 from qphybrid.context import StepContext
-from qphybrid.elimination import ELIMINATIONS, Elimination
+from qphybrid.elimination import ELIMINATIONS, Elimination, _decode_step
 from qphybrid.load_sharing import LoadSharing, grasp_layout, torque_scale, wrench_weight
 from qphybrid.problem import INF
 from qphybrid.scaling import ColumnScaling
@@ -112,6 +113,7 @@ __all__ = [
 
 
 _NO_JOINT_LIMITS = np.zeros(0, dtype=np.int8)
+_new = object.__new__  # a Solution without its __init__: the fields are the library's own (qphybrid._checks.trusted)
 
 
 class HybridQP:
@@ -219,8 +221,11 @@ class HybridQP:
         self.nu = nv - na
         self.joint_names = tuple(self._actuated_names())
         self.tau_lo, self.tau_hi = self._torque_limits(torque_limits)
-        self._hi_active = self.tau_hi - at * (1.0 + np.abs(self.tau_hi))
-        self._lo_active = self.tau_lo + at * (1.0 + np.abs(self.tau_lo))
+        #: the thresholds of :attr:`Solution.limit_active`, rows ``[lower; upper]``
+        self._box_t = np.array(
+            [self.tau_lo + at * (1.0 + np.abs(self.tau_lo)), self.tau_hi - at * (1.0 + np.abs(self.tau_hi))]
+        )
+        self._lo_active, self._hi_active = self._box_t
 
         #: everything computed from the state, once per step
         self.context = StepContext(assembly)
@@ -280,6 +285,15 @@ class HybridQP:
         s_rows = self.surface_rows
         contiguous = s_rows.size > 0 and np.array_equal(s_rows, np.arange(s_rows[0], s_rows[0] + s_rows.size))
         self._surf_sl = slice(int(s_rows[0]), int(s_rows[-1]) + 1) if contiguous else None
+        # the decoding of a step (_solve): one compiled pass for qdd, tau and the bounds they are at
+        elim, jl = self.elim, self.joint_limits
+        self._decode_args: tuple[Any, ...] | None = None
+        if not elim.full:
+            vx, jl_t = (np.zeros(0, np.intp), np.zeros((4, 0))) if jl is None else (jl._vx, jl._out)
+            self._decode_args = (elim.M_a, elim.h_a, elim.J_aT, elim.K, elim.k0, elim.lam.start, elim.reduced)
+            self._decode_args += (self._box_t, vx, jl_t)
+        self._n_flags = na + (0 if jl is None else jl.size)
+        self._jl_names = () if jl is None else jl.names
 
     # ------------------------------------------------------------------ setup helpers
     def _actuated_names(self) -> list[str]:
@@ -412,8 +426,7 @@ class HybridQP:
         if lay is None:
             lay = self._layout(key, command)
         self._last = lay
-        lay.begin()
-        lay.fill(ctx, command)
+        lay.step(ctx, command)
         solver = self.solver
         if solver.needs_scaling:
             scaling = self._scalings.get(key)
@@ -423,20 +436,37 @@ class HybridQP:
         else:
             res = solver.solve(lay.problem)
         x = res.x  # a fresh array per solve: the views below are safe to keep
-        qdd, tau, lam = self.elim.decode(x)
-        jl = self.joint_limits
-        return trusted(
-            Solution,
+        lam = x[self.elim.lam]
+        sol = _new(Solution)
+        fields = sol.__dict__
+        dec = self._decode_args
+        if dec is not None:  # fresh buffers (a Solution is kept): [qdd; tau] and the flags [torque; joint limits]
+            out = np.empty(nv + na)
+            flags = np.empty(self._n_flags, dtype=np.int8)
+            n_tau, n_jl = _decode_step(x, *dec, out, flags)
+            qdd, tau, limit_active, jl_active = out[:nv], out[nv:], flags[:na], flags[na:]
+            # Solution's cached properties, as they compute them
+            fields["active_limits"] = tuple(compress(self.joint_names, limit_active.tolist())) if n_tau else ()
+            if not n_jl:
+                fields["active_joint_limits"] = ()
+        else:
+            qdd, tau, lam = self.elim.decode(x)
+            jl = self.joint_limits
+            limit_active = _torque_limit_active(tau, self._lo_active, self._hi_active)
+            jl_active = _NO_JOINT_LIMITS if jl is None else jl.active(qdd)
+        # the slacks are finite (the solver checked x) and consecutive in x: their max is max_slack
+        fields["max_slack"] = max(x[lay.slack_span].tolist(), default=0.0)
+        fields.update(
             tau=tau,
             qdd=qdd,
             lam=lam,
             grasp_wrenches={arm: lam[rs] for arm, rs in self._wrench_rows},
             surface_forces=lam[self._surf_sl] if self._surf_sl is not None else lam[self.surface_rows],
             slacks={name: x[cols] for name, cols in lay.slack_columns},
-            limit_active=_torque_limit_active(tau, self._lo_active, self._hi_active),
+            limit_active=limit_active,
             joint_names=self.joint_names,
-            joint_limit_active=_NO_JOINT_LIMITS if jl is None else jl.active(qdd),
-            joint_limit_names=() if jl is None else jl.names,
+            joint_limit_active=jl_active,
+            joint_limit_names=self._jl_names,
             grasp_offsets=ctx.grasp_offsets,
             grasp_kinds=self.grasp_kinds,
             solve_time=res.solve_time,
@@ -447,6 +477,7 @@ class HybridQP:
             objective=res.obj,
             result=res,
         )
+        return sol
 
     def variant(self, **changes: Any) -> HybridQP:
         """A new QP on the same assembly with the same options but ``changes`` (e.g. ``elimination="none"``).

@@ -55,6 +55,8 @@ class Term(ABC):
     """
 
     name: str = "term"
+    #: the term writes something each step (False: :meth:`prepare` writes all of it, :meth:`fill` is empty)
+    fills: bool = True
 
     @abstractmethod
     def shape(self, qp: HybridQP, command: Command) -> Shape:

@@ -140,6 +140,7 @@ class WrenchMetric(Term):
     """``w_ls (F_s - f*)^T W (F_s - f*)`` on the grasp wrenches: a constant Hessian, a linear part per step."""
 
     name = "load_sharing"
+    fills = False
 
     def __init__(self, qp: HybridQP, W: Array) -> None:
         self.W = W

@@ -52,6 +52,7 @@ class Unilateral(Term):
     """``lam_k >= 0`` for every rigid surface contact (the surface pushes, never pulls), soft."""
 
     name = "unilateral"
+    fills = False
 
     def __init__(self, qp: HybridQP) -> None:
         n = qp.n_surf

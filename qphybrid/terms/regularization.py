@@ -24,7 +24,8 @@ from numpy.typing import NDArray
 
 from formulations.jit import kernel
 from qphybrid.terms.base import Shape, Term
-from qphybrid.terms.motion import arm_columns
+from qphybrid.terms.forces import SurfaceForce
+from qphybrid.terms.motion import MotionTask, arm_columns
 
 if TYPE_CHECKING:
     from qphybrid.assembler import Writer
@@ -117,11 +118,46 @@ class Regularization(Term):
     def __init__(self, qp: HybridQP) -> None:
         self.qp = qp
         self.covered = np.zeros(qp.na, dtype=bool)
+        #: the layout's soft joint tasks on arm joints (indices into the step's tasks), when its other
+        #: tasks cannot change the decisions of :meth:`fill` (see :meth:`prepare`); else None
+        self._diag: tuple[int, ...] | None = None
+        #: the augmented term is needed when a joint task covers every arm joint (with :attr:`_diag`)
+        self._augment = True
 
     def shape(self, qp: HybridQP, command: Command) -> Shape:
         return Shape()
 
+    def prepare(self, w: Writer) -> None:
+        """What :meth:`fill` decides once a soft joint task covers every arm joint, for this layout.
+
+        Then the null space is empty, and whether ``P`` is definite depends on the layout alone
+        when it has no other soft task and its surface forces (if any) are hard.
+        """
+        qp, lay = self.qp, w.layout
+        tasks = [t for t in lay.terms if isinstance(t, MotionTask)]
+        diag = tuple(t.index for t in tasks if t.kind == "diag")
+        soft = any(t.kind.startswith("soft") for t in tasks)
+        lam = [t for t in lay.terms if isinstance(t, SurfaceForce)]
+        lam_soft = any(not t.hard for t in lam)
+        if not diag or soft or lam_soft:
+            return
+        lam_fixed = bool(lam) and qp.weights.augmented > 0
+        definite = qp.elim.reduced and (qp.n_g == 0 or qp.W is not None) and (qp.n_surf == 0 or lam_fixed)
+        self._diag = diag
+        self._augment = qp.weights.augmented > 0 and lay.A.shape[0] > 0 and not definite
+
     def fill(self, w: Writer, ctx: StepContext, command: Command) -> None:
+        diag = self._diag
+        if diag is not None:  # the usual posture task: a positive scalar weight on every arm joint
+            rows = self.qp._step_rows
+            actuated = w.layout._actuated
+            for i in diag:
+                r, task = rows[i]
+                wt = task.weight
+                if r.columns is actuated and type(wt) is float and wt > 0:
+                    if self._augment:
+                        _augmented_cost(w.P, w.q, w.layout.A, w.layout.b, 2.0 * self.qp.weights.augmented)
+                    return
         qp = self.qp
         weights = qp.weights
         covered = self.covered
