@@ -204,7 +204,8 @@ class Writer:
     def cost_columns(self, cols: IntArray, target: Array, weight: float | Array) -> None:
         """``weight |z[cols] - target|^2`` on columns of ``z`` (arm accelerations, ``lam`` entries)."""
         w2 = 2.0 * weight
-        if cols.size == self.elim.na and self.layout.arm_block(cols):
+        lay = self.layout
+        if cols is lay._actuated or (cols.size == self.elim.na and lay.arm_block(cols)):
             if type(w2) is float and target.shape == cols.shape:  # the usual posture task: one pass
                 _arm_cost(self.diag, self.q, w2, target)
                 return

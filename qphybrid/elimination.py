@@ -25,6 +25,8 @@ solution (tested).
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
@@ -316,6 +318,8 @@ class Elimination:
         self.h_a = h[:na]
         self.J_aT = J[:, :na].T
         self.M_u, self.h_u, self.J_u = M[na:], h[na:], J[:, na:]
+        #: the shapes of rows already checked to fit (:meth:`_check_rows`): the same shapes every step
+        self._fits: set[tuple[Any, ...]] = set()
 
     def update(self) -> None:
         """The maps at the context's current state (``K``, ``k0`` for ``"reduced"``)."""
@@ -328,7 +332,10 @@ class Elimination:
         if not self.reduced:
             A[:, : self.nv] = L
             return
-        self._check_rows(L, self.nv, A, b)
+        key = (L.shape, A.shape, b.shape)
+        if key not in self._fits:
+            self._check_rows(L, self.nv, A, b)
+            self._fit(key)
         _qdd_rows_reduced(L, self.K, self.k0, A, b, self.lam.start, object_only)
 
     def _check_rows(self, L: Array | None, width: int, A: Array, b: Array) -> None:
@@ -337,6 +344,12 @@ class Elimination:
         if (L is not None and L.shape[1] != width) or A.shape[0] != k or A.shape[1] < self.nz or b.shape != (k,):
             shape = None if L is None else L.shape
             raise ShapeError(f"rows L {shape} do not fit A {A.shape}, b {b.shape} (L needs {width} columns)")
+
+    def _fit(self, key: tuple[Any, ...]) -> None:
+        """Remember shapes that passed the checks (a step's rows have the same shapes as the last step's)."""
+        if len(self._fits) > 256:
+            self._fits.clear()
+        self._fits.add(key)
 
     def qdd_columns(self, cols: NDArray[np.intp]) -> NDArray[np.intp] | None:
         """The columns of ``z`` that hold ``qdd[cols]`` one to one, or ``None`` when they are not all there."""
@@ -369,9 +382,12 @@ class Elimination:
             np.add(lo, 0.0, out=hl)
             np.add(hi, 0.0, out=h)
             return
-        self._check_rows(None, self.na, A, h)
-        if A.shape[0] != self.na or lo.shape != hl.shape or hi.shape != hl.shape or h.shape != hl.shape:
-            raise ShapeError(f"the identity rows on tau need {self.na} rows and sides, A has {A.shape[0]}")
+        key = (A.shape, lo.shape, hi.shape, hl.shape, h.shape)
+        if key not in self._fits:
+            self._check_rows(None, self.na, A, h)
+            if A.shape[0] != self.na or lo.shape != hl.shape or hi.shape != hl.shape or h.shape != hl.shape:
+                raise ShapeError(f"the identity rows on tau need {self.na} rows and sides, A has {A.shape[0]}")
+            self._fit(key)
         _tau_box_rows(self.M_a, self.J_aT, self.h_a, A, self.lam.start, lo, hi, hl, h)
 
     def tau_map(self) -> tuple[Array, Array]:

@@ -223,16 +223,18 @@ def _sides(d: Array, r: Array, lo: Array, hi: Array, floor: float) -> tuple[floa
 
 
 @kernel
-def _stacked_sums(
-    C: Array, U: Array, L: Array, P: Array, q: Array, x: Array, d: Array, nb: int, k: int
-) -> tuple[float, float, float, float, float, float, float, float, float, float]:
-    """The sums :func:`stacked_check` needs, in one pass over the rows (compiled).
+def _stacked_measures(
+    C: Array, U: Array, L: Array, P: Array, q: Array, x: Array, d: Array, nb: int, k: int, os: float, floor2: float
+) -> tuple[bool, float, float, float]:
+    """``(finite, violation, stationarity, complementarity)`` of :func:`stacked_check`, in one pass (compiled).
 
     Rows ``i < nb`` are the bounds (``r_i = x_i``), then ``C``'s rows; rows ``i >= k`` are
-    equalities (their lower side is ``U_i``).  Returns ``|s|^2`` (``s = P x + q + C^T d`` plus the
+    equalities (their lower side is ``U_i``).  The sums: ``|s|^2`` (``s = P x + q + C^T d`` plus the
     bound duals), ``|P x|^2``, ``|q|^2``, ``x^T P x``, ``q^T x``, ``max |r_i|``, the largest side
     violation, ``sum d+_i gap_hi_i + d-_i gap_lo_i`` and ``sum |d_i|`` over the inequality rows
-    (gaps capped at ``INF``), and the number of rows.
+    (gaps capped at ``INF``); then the three measures from them as :func:`stacked_check` says
+    (``os``: the objective scale, 0 for none; ``floor2``: :func:`gradient_floor` squared, read
+    when ``os`` is set).  ``finite``: every entry of ``x`` is.
     """
     n = x.shape[0]
     m = C.shape[0]
@@ -241,7 +243,9 @@ def _stacked_sums(
     q2 = 0.0
     xpx = 0.0
     qx = 0.0
+    finite = True
     for i in range(n):
+        finite = finite and math.isfinite(x[i])
         acc = 0.0
         for j in range(n):
             acc += P[i, j] * x[j]
@@ -282,32 +286,49 @@ def _stacked_sums(
     s2 = 0.0
     for i in range(n):
         s2 += s[i] * s[i]
-    return s2, px2, q2, xpx, qx, r_max, worst, gap, d_sum, float(nb + m)
+    # as Python's max(a, b): the first unless the second is larger
+    big = q2 if q2 > px2 else px2  # 2-norms here: as scale-free, and cheaper
+    if os != 0.0 and floor2 > big:
+        big = floor2
+    stat = math.sqrt(s2 / big) if big > 0.0 else math.sqrt(s2)
+    if nb + m == 0:
+        return finite, 0.0, stat, 0.0
+    scale_r = 1.0 + r_max
+    viol = 0.0 if worst <= 0.0 else worst / scale_r
+    # gaps below ON_SIDE * scale_r are round-off: take that much off every dual's gap (a lower bound of
+    # sum |d_i| max(gap_i - floor, 0), off by at most floor * sum |d_i|)
+    gap = gap - ON_SIDE * scale_r * d_sum
+    if not gap > 0.0:
+        gap = 0.0
+    size = abs(xpx)
+    if abs(qx) > size:
+        size = abs(qx)
+    if os > size:
+        size = os
+    return finite, viol, stat, gap / size if size > 0.0 else gap
 
 
 def stacked_check(problem: Problem, x: Array, d: Array) -> tuple[float, KKT]:
     """``(violation, kkt)`` of a :meth:`Problem.stacked` problem with all its duals ``d`` in its order, fast.
 
     The same measures as :meth:`Problem.violation` and :func:`kkt_residuals` in one compiled pass
-    (the controller's path; :func:`_stacked_sums`), with two differences: stationarity is measured
+    (the controller's path; :func:`_stacked_measures`), with two differences: stationarity is measured
     in 2-norms (``|s| / max(|P x|, |q|)``), and a dual that pushes against an absent side counts
     as a duality gap of ``|d_i| * 1e30`` (so it fails complementarity) rather than separately,
     ``dual_feasibility`` being reported as 0.  A caller that needs the
     breakdown of a failure asks :func:`kkt_residuals`.
     """
-    C, U, L, nb = cast(tuple[Array, Array, Array, int], problem._stacked)
-    k = nb + problem.m_in
-    s2, px2, q2, xpx, qx, r_max, worst, gap, d_sum, rows = _stacked_sums(C, U, L, problem.P, problem.q, x, d, nb, k)
-    big = max(px2, q2)  # 2-norms here: as scale-free, and cheaper
-    if problem.objective_scale:
-        big = max(big, gradient_floor(problem) ** 2)
-    stat = math.sqrt(s2 / big) if big > 0.0 else math.sqrt(s2)
-    if not rows:
-        return 0.0, KKT(stat, 0.0, 0.0)
-    scale_r = 1.0 + r_max
-    viol = 0.0 if worst <= 0.0 else worst / scale_r
-    # gaps below ON_SIDE * scale_r are round-off: take that much off every dual's gap (a lower bound of
-    # sum |d_i| max(gap_i - floor, 0), off by at most floor * sum |d_i|)
-    gap = max(gap - ON_SIDE * scale_r * d_sum, 0.0)
-    size = max(abs(xpx), abs(qx), problem.objective_scale or 0.0)
-    return viol, KKT(stat, 0.0, gap / size if size > 0.0 else gap)
+    return _stacked_eval(problem, x, d)[1:]
+
+
+def _stacked_eval(problem: Problem, x: Array, d: Array) -> tuple[bool, float, KKT]:
+    """``(finite, violation, kkt)``: :func:`stacked_check` and whether every entry of ``x`` is finite."""
+    C, U, L, nb = problem._stacked  # type: ignore[misc]
+    os = problem.objective_scale
+    floor2 = gradient_floor(problem) ** 2 if os else 0.0
+    k = nb + problem._key[2]  # type: ignore[attr-defined]
+    finite, viol, stat, comp = _stacked_measures(C, U, L, problem.P, problem.q, x, d, nb, k, os or 0.0, floor2)
+    return finite, viol, _new_kkt(KKT, (stat, 0.0, comp))
+
+
+_new_kkt = tuple.__new__  # a NamedTuple's __new__ is a Python function; the fields are in order

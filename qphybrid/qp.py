@@ -443,7 +443,7 @@ class HybridQP:
         if dec is not None:  # fresh buffers (a Solution is kept): [qdd; tau] and the flags [torque; joint limits]
             out = np.empty(nv + na)
             flags = np.empty(self._n_flags, dtype=np.int8)
-            n_tau, n_jl = _decode_step(x, *dec, out, flags)
+            n_tau, n_jl = _decode_step(x, *dec, out, flags)  # type: ignore[call-arg]
             qdd, tau, limit_active, jl_active = out[:nv], out[nv:], flags[:na], flags[na:]
             # Solution's cached properties, as they compute them
             fields["active_limits"] = tuple(compress(self.joint_names, limit_active.tolist())) if n_tau else ()

@@ -16,14 +16,14 @@ import sys
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Iterator
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from formulations.errors import ParameterError
 from qphybrid.errors import QPSolveError
-from qphybrid.optimality import kkt_residuals, stacked_check
+from qphybrid.optimality import _stacked_eval, kkt_residuals
 from qphybrid.problem import INF, Array, Problem, QPResult, WarmStart, _as_warm, _Raw
 
 # --------------------------------------------------------------------------- the solver base class
@@ -108,7 +108,13 @@ class QPSolver(ABC):
                 x=None if x is None else np.array(x, dtype=float),
             )
         x = np.asarray(x, dtype=float)
-        if x.shape != (problem._key[0],) or (not math.isfinite(x @ x) and not np.isfinite(x).all()):  # type: ignore[attr-defined]
+        shaped = x.shape == (problem._key[0],)  # type: ignore[attr-defined]
+        fast = shaped and raw.duals is not None and problem._stacked is not None
+        if fast:  # the controller's path: finiteness, violation and KKT residuals in one pass
+            finite, viol, kkt = _stacked_eval(problem, x, raw.duals)  # type: ignore[arg-type]
+        else:  # the dot is inf/nan iff an entry is (or it overflows)
+            finite = shaped and (math.isfinite(x @ x) or bool(np.isfinite(x).all()))
+        if not finite:
             self._reset()
             raise QPSolveError(
                 f"solver {self.name!r} returned a non-finite or mis-shaped x (shape {x.shape}), status {raw.status}",
@@ -117,11 +123,8 @@ class QPSolver(ABC):
                 status=raw.status,
                 x=x.copy(),
             )
-        fast = problem._stacked is not None and raw.duals is not None
-        if fast:  # the controller's path: violation and KKT residuals in one pass
-            viol, kkt = stacked_check(problem, x, cast(Array, raw.duals))
-            estimated = False
-        else:
+        estimated = False
+        if not fast:
             viol = problem.violation(x)
         if not viol <= self.feasibility_tol:
             self._reset()

@@ -28,12 +28,33 @@ _MAX_SLOTS = 8
 
 
 class _Slot:
-    """One DAQP workspace: its problem (stacked problems are refilled in place), model, last Hessian, senses."""
+    """One DAQP workspace: its problem (stacked problems are refilled in place), model, last Hessian, senses.
 
-    __slots__ = ("P", "P_shape", "model", "problem", "sense")
+    For a stacked problem also its buffers ``(C, U, L)``, the equality rows of ``U`` and ``L``
+    (``L``'s are synchronized with ``b`` before each solve) and the slices of DAQP's duals
+    ``(y, z, z_box)`` (None: no such rows).
+    """
+
+    __slots__ = ("P", "P_shape", "buffers", "cuts", "eq", "model", "problem", "sense")
 
     def __init__(self, problem: Problem | None, model: Any, P: bytes, sense: np.ndarray, shape: Any) -> None:
         self.problem, self.model, self.P, self.sense, self.P_shape = problem, model, P, sense, shape
+        self.buffers: tuple[Array, Array, Array] | None = None
+        self.eq: tuple[Array, Array] | None = None
+        self.cuts: tuple[slice | None, slice | None, slice | None] = (None, None, None)
+        if problem is not None and problem._stacked is not None:
+            C, U, L, ms = problem._stacked
+            m_eq, m_in = shape[1], shape[2]
+            self.buffers = (C, U, L)
+            self.eq = (L[ms + m_in :], U[ms + m_in :])
+            self.cuts = (
+                slice(ms + m_in, None) if m_eq else None,
+                slice(ms, ms + m_in) if m_in else None,
+                slice(0, ms) if ms else None,
+            )
+
+
+_new_raw = tuple.__new__  # a NamedTuple's __new__ is a Python function; the fields are in order
 
 
 class DaqpSolver(QPSolver):
@@ -93,13 +114,49 @@ class DaqpSolver(QPSolver):
             self._bl[:ms] = _clip(problem.lb, n, -1.0)
 
     def _solve(self, problem: Problem, warm: WarmStart | None) -> _Raw:
+        slot = self._slots.get(id(problem)) if warm is None else None
+        if slot is not None and slot.problem is problem:  # the controller's path: this stacked problem's workspace
+            lo_eq, b = slot.eq  # type: ignore[misc]
+            np.copyto(lo_eq, b)  # the equality rows' lower sides are b
+            self._last = id(problem)
+            model = slot.model
+            Ac, bu, bl = slot.buffers  # type: ignore[misc]
+            P_now = problem.P.tobytes()  # bitwise: cheaper than np.array_equal, and as exact
+            if P_now == slot.P:  # an unchanged Hessian keeps DAQP's factorization
+                flag = model.update(f=problem.q, A=Ac, bupper=bu, blower=bl)
+            else:
+                flag = model.update(H=problem.P, f=problem.q, A=Ac, bupper=bu, blower=bl)
+                slot.P = P_now
+            if flag < 0:
+                self._reset()
+                return _Raw(None, None, None, None, False, f"update exitflag {flag}", None)
+            self._model, self._key = model, slot.P_shape
+            x, fval, exitflag, info = model.solve()
+            if exitflag == 1:
+                lam = info["lam"]
+                sy, sz, sb = slot.cuts
+                return _new_raw(
+                    _Raw,
+                    (
+                        x,
+                        None if sy is None else lam[sy],
+                        None if sz is None else lam[sz],
+                        None if sb is None else lam[sb],
+                        True,
+                        "optimal",
+                        int(info["iterations"]),
+                        float(fval),
+                        lam,
+                    ),
+                )
+            return self._answer(x, fval, exitflag, info, slot.P_shape, problem._stacked)
         key = problem.shape_key()
         st = problem._stacked
-        m_eq, m_in = key[1], key[2]
+        m_in = key[2]
         if st is not None:  # zero-copy: the problem's arrays are views into DAQP-ordered buffers
             Ac, bu, bl, ms = st
             bl[ms + m_in :] = bu[ms + m_in :]
-            slot_key: Any = (id(problem), key)
+            slot_key: Any = id(problem)
         else:  # one workspace over our own buffers, rebuilt when the shape changes
             plain = self._slots.get("plain")
             if plain is None or plain.P_shape != key:
@@ -142,9 +199,16 @@ class DaqpSolver(QPSolver):
                 return _Raw(None, None, None, None, False, f"update exitflag {flag}", None)
         self._model, self._key = slot.model, key
         x, fval, exitflag, info = self._model.solve()
+        return self._answer(x, fval, exitflag, info, key, st)
+
+    @staticmethod
+    def _answer(x: Any, fval: Any, exitflag: Any, info: Any, key: Any, st: Any) -> _Raw:
+        """DAQP's answer as a ``_Raw`` (``key``: the problem's shape key; ``st``: its stacked buffers, if any)."""
         if exitflag < 1:
             status = f"exitflag {exitflag} ({_DAQP_STATUS.get(int(exitflag), 'unknown')})"
             return _Raw(None, None, None, None, False, status, int(info.get("iterations", -1)))
+        m_eq, m_in = key[1], key[2]
+        ms = key[0] if key[3] else 0
         lam = info["lam"]
         return _Raw(
             x,

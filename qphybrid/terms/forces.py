@@ -169,26 +169,31 @@ class InternalForce(Term):
         self.W = qp.W  # the wrench metric's W (None for "torque")
         self.w_ls = qp.w_ls
         self._idx: IntArray | None = None
+        self._W = _NONE if self.W is None else self.W  # the kernel's arguments
+        self._c_ls = 2.0 * self.w_ls
 
     def shape(self, qp: HybridQP, command: Command) -> Shape:
         return Shape()
 
     def fill(self, w: Writer, ctx: StepContext, command: Command) -> None:
-        assert command.f_int is not None  # the term exists only when the command has f_int
-        f = _sized(command.f_int, self.n_g, "Command f_int (stacked grasp rows)")
+        f = command.f_int
+        assert f is not None  # the term exists only when the command has f_int
+        if f.shape != (self.n_g,):
+            _sized(f, self.n_g, "Command f_int (stacked grasp rows)")  # raises with the message
         wi = float(command.f_int_weight)
         if self._idx is None:
             self._idx = np.ascontiguousarray(np.arange(w.elim.lam.start, w.elim.lam.stop)[self.rows], dtype=np.intp)
         # f* = P_W f, the internal part; the load-sharing piece centred on it, (F - f*)^T W (F - f*); w |P_W F - f*|^2
+        W_int = self.W_int
         _internal_cost(
             w.P,
             w.q,
             self._idx,
             np.asarray(f, dtype=float),
-            ctx.generalized_inverse(self.W_int),
+            ctx.generalized_inverse(W_int),
             ctx.grasp_matrix,
-            _NONE if self.W is None else self.W,
-            2.0 * self.w_ls,
-            ctx.internal_projector(self.W_int) if wi > 0.0 else _NONE,
+            self._W,
+            self._c_ls,
+            ctx.internal_projector(W_int) if wi > 0.0 else _NONE,
             2.0 * wi,
         )

@@ -93,14 +93,19 @@ def task_kind(rows: TaskRows, task: AccelerationTask, n_arm: int, nv: int) -> tu
     """How a task's rows enter the QP: ``("diag"|"hard", k)`` for joint rows on arm joints, else
     ``("soft"|"hard", k)`` (``"-obj"`` appended when its Jacobian has object columns only)."""
     k = rows.b.size
-    if rows.J is None:
-        if arm_columns(cast(IntArray, rows.columns), n_arm):
+    J = rows.J
+    if J is None:
+        cols = rows.columns
+        hit = _ARM_COLUMNS.get(id(cols))  # arm_columns' memory, looked up here first
+        arm = hit[2] if hit is not None and hit[0] is cols and hit[1] == n_arm else arm_columns(cols, n_arm)  # type: ignore[arg-type]
+        if arm:
             return ("hard-cols", k) if task.hard else ("diag", 0)
         return ("hard", k) if task.hard else ("soft", k)
-    if rows.J.shape != (k, nv):
-        raise ShapeError(f"{type(task).__name__} returned J of shape {rows.J.shape}, expected ({k}, {nv})")
-    obj = "-obj" if rows.object_only else ""
-    return ("hard" + obj, k) if task.hard else ("soft" + obj, k)
+    if J.shape != (k, nv):
+        raise ShapeError(f"{type(task).__name__} returned J of shape {J.shape}, expected ({k}, {nv})")
+    if rows.object_only:
+        return ("hard-obj", k) if task.hard else ("soft-obj", k)
+    return ("hard", k) if task.hard else ("soft", k)
 
 
 class MotionTask(Term):
@@ -113,6 +118,11 @@ class MotionTask(Term):
         self.kind, self.k = kind
         self.step_rows = step_rows  # the QP's list of (TaskRows, task) of this step
         self.object_only = reduced and self.kind.endswith("-obj")
+        # the kind's own fill, bound once (the kind is fixed for the layout)
+        if self.kind == "diag":
+            self.fill = self._fill_diag  # type: ignore[method-assign]
+        elif self.kind in ("hard", "hard-obj"):
+            self.fill = self._fill_hard  # type: ignore[method-assign]
 
     def shape(self, qp: HybridQP, command: Command) -> Shape:
         if self.kind == "diag":
@@ -121,7 +131,23 @@ class MotionTask(Term):
             return Shape(eq=self.k, residual=self.k)
         return Shape(eq=self.k)
 
+    def _fill_diag(self, w: Writer, ctx: StepContext, command: Command) -> None:
+        """:meth:`fill` of a ``"diag"`` task: its weight on ``P``'s diagonal."""
+        rows, task = self.step_rows[self.index]
+        w.cost_columns(rows.columns, rows.b, task.weight)
+
+    def _fill_hard(self, w: Writer, ctx: StepContext, command: Command) -> None:
+        """:meth:`fill` of a ``"hard"`` task with a Jacobian: its rows as equalities."""
+        rows = self.step_rows[self.index][0]
+        if rows.J is None:
+            self._fill_any(w, ctx, command)
+            return
+        w.eq_qdd(rows.J, rows.b, object_only=self.object_only)
+
     def fill(self, w: Writer, ctx: StepContext, command: Command) -> None:
+        self._fill_any(w, ctx, command)
+
+    def _fill_any(self, w: Writer, ctx: StepContext, command: Command) -> None:
         rows, task = self.step_rows[self.index]
         kind = self.kind
         if kind == "diag":

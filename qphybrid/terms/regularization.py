@@ -149,10 +149,10 @@ class Regularization(Term):
     def fill(self, w: Writer, ctx: StepContext, command: Command) -> None:
         diag = self._diag
         if diag is not None:  # the usual posture task: a positive scalar weight on every arm joint
-            rows = self.qp._step_rows
+            step_rows = self.qp._step_rows
             actuated = w.layout._actuated
             for i in diag:
-                r, task = rows[i]
+                r, task = step_rows[i]
                 wt = task.weight
                 if r.columns is actuated and type(wt) is float and wt > 0:
                     if self._augment:
