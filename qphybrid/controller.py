@@ -56,7 +56,6 @@ from formulations.assembly import Assembly
 from formulations.errors import NonFiniteError, ParameterError, ShapeError, UnknownNameError
 from formulations.jit import kernel
 from formulations.limits import JointLimits
-from qphybrid._checks import trusted
 from qphybrid.errors import QPSolveError
 from qphybrid.inputs import Fallback, Forces, Measurement, Posture
 from qphybrid.laws.base import Law
@@ -221,14 +220,16 @@ class HybridController:
             raise ShapeError(f"t must be a number [s], got {t!r}") from exc
         if not math.isfinite(tt):
             raise NonFiniteError(f"t must be finite, got {tt}")
-        if not (hasattr(state, "q") and hasattr(state, "v")):
+        try:
+            q, v = state.q, state.v  # checked by HybridQP.evaluate
+        except AttributeError:
             raise ParameterError(
                 f"state must have q and v (a Measurement or the plant's PlantState), got {type(state).__name__}"
-            )
+            ) from None
         st = getattr(state, "t", None)
         if st is not None and abs(float(st) - tt) > 1e-9 * (1.0 + abs(tt)):
             raise ParameterError(f"t = {tt} but state.t = {float(st)}: pass the state of the sample time")
-        return tt, state.q, state.v  # checked by HybridQP.evaluate
+        return tt, q, v
 
     @staticmethod
     def _forces(state: Any, forces: Any) -> Forces:
@@ -267,9 +268,12 @@ class HybridController:
         ``NonFiniteError`` for a bad state, and :class:`~qphybrid.QPSolveError` if the QP fails.
         """
         tt, q, v = self._state(t, state)
-        meas = self._forces(state, forces)
+        if forces is None:  # the forces the state carries, if any (as _forces, without the Forces tuple)
+            sf, gw = getattr(state, "surface_forces", None), getattr(state, "grasp_wrenches", None)
+        else:
+            sf, gw = self._forces(state, forces)
         qp = self.qp
-        ctx = qp.evaluate(q, v, tt, surface_forces=meas.surface_forces, grasp_wrenches=meas.grasp_wrenches)
+        ctx = qp.evaluate(q, v, tt, surface_forces=sf, grasp_wrenches=gw)
         extra = self._posture(ctx.q, ctx.v)
         d = self.law.update(tt, ctx, self.mode)
         mode = "torque" if self.mode == "torque" else "hard"
@@ -283,9 +287,8 @@ class HybridController:
             sol = qp.solve_step(soft)
             cmd, mode = soft, "soft"
         else:  # hard tasks that push a joint through its limit: the tasks yield (qphybrid.terms.joint_limits)
-            jl_slack = sol.slacks.get("joint_limits")
-            # (the slacks are finite: the solver checked x; Python floats are cheaper than ndarray.max)
-            if mode == "hard" and jl_slack is not None and max(jl_slack.tolist(), default=0.0) > JOINT_LIMIT_SLACK_TOL:
+            # (the slacks are finite: the solver checked x; max_slack bounds the joint-limit slack)
+            if mode == "hard" and sol.max_slack > JOINT_LIMIT_SLACK_TOL and _jl_slack(sol) > JOINT_LIMIT_SLACK_TOL:
                 soft = d.soft_command(self._soft, extra)
                 if soft is not None:
                     sol = qp.solve_step(soft)
@@ -305,11 +308,14 @@ class HybridController:
         if self._q_ref is None:
             self._q_ref = q.copy()
         if self._flat_arms:
-            target = _posture_target(q, v, self._q_ref, p.kp, p.kd, self._act.size)
+            target = np.empty(self._act.size)  # a fresh target: the task is kept with the step's command
+            _posture_into(q, v, self._q_ref, p.kp, p.kd, target)
         else:
             e = pin.difference(self.assembly.model, q, self._q_ref)[self._act]  # as qphybrid.tasks.posture_task
             target = p.kp * e - p.kd * v[self._act]
-        return (trusted(JointAccelerationTask, target=target, joints=None, weight=p.weight, hard=False),)
+        task = _new(JointAccelerationTask)  # qphybrid._checks.trusted, inline: the fields are ours
+        task.__dict__.update(target=target, joints=None, weight=p.weight, hard=False)
+        return (task,)
 
     @staticmethod
     def _record(t: float, mode: str, d: Any, sol: Solution) -> StepRecord:
@@ -366,6 +372,7 @@ class HybridController:
 
 
 _new_record = tuple.__new__
+_new = object.__new__
 #: joint types whose configuration is one coordinate per velocity, ``q_ref - q`` being ``pin.difference``
 _FLAT_JOINTS = frozenset(
     {"JointModelRX", "JointModelRY", "JointModelRZ", "JointModelPX", "JointModelPY", "JointModelPZ"}
@@ -383,13 +390,25 @@ def _flat_actuated(model: Any, na: int) -> bool:
 
 
 @kernel
-def _posture_target(q: Vector, v: Vector, q_ref: Vector, kp: float, kd: float, na: int) -> Vector:
-    """The posture target ``qdd* = kp (q_ref - q) - kd qd`` on the first ``na`` coordinates (compiled).
+def _posture_into(q: Vector, v: Vector, q_ref: Vector, kp: float, kd: float, out: Vector) -> None:
+    """The posture target ``qdd* = kp (q_ref - q) - kd qd`` on the first ``out.size`` coordinates, into ``out``.
 
-    :func:`qphybrid.tasks.posture_task` with ``q_ref - q = pin.difference(model, q, q_ref)``,
+    Compiled: :func:`qphybrid.tasks.posture_task` with ``q_ref - q = pin.difference(model, q, q_ref)``,
     which it is for flat joints (:func:`_flat_actuated`).
     """
-    out = np.empty(na)
-    for i in range(na):
+    for i in range(out.shape[0]):
         out[i] = kp * (q_ref[i] - q[i]) - kd * v[i]
+
+
+@kernel
+def _posture_target(q: Vector, v: Vector, q_ref: Vector, kp: float, kd: float, na: int) -> Vector:
+    """:func:`_posture_into` into a new array of ``na`` entries (compiled)."""
+    out = np.empty(na)
+    _posture_into(q, v, q_ref, kp, kd, out)
     return out
+
+
+def _jl_slack(sol: Solution) -> float:
+    """The largest joint-limit slack of ``sol`` (0 without joint limits; the slacks are finite)."""
+    s = sol.slacks.get("joint_limits")
+    return 0.0 if s is None else max(s.tolist(), default=0.0)
