@@ -33,6 +33,8 @@ IntArray = NDArray[np.intp]
 
 __all__ = ["Layout", "Writer"]
 
+_NO_BOX = (object(), object())  # no torque box checked yet (matches no bounds)
+
 
 @kernel
 def _shifted_sides(lo: Array, hi: Array, shift: Array, hl: Array, h: Array) -> None:
@@ -67,6 +69,7 @@ class Writer:
         "G",
         "Gz",
         "P",
+        "_box",
         "b",
         "diag",
         "e",
@@ -92,6 +95,8 @@ class Writer:
         self.G, self.h, self.hl, self.Gz = layout.G[ineq], layout.h[ineq], layout.hl[ineq], layout.G[ineq, :nz0]
         self.ineq_rows, self.slacks, self.e = ineq, slacks, e
         self.soft = shape.soft > 0
+        #: the bounds of the last hard torque box (:meth:`ineq_tau`): float vectors of this writer's size
+        self._box: tuple[Any, Any] = _NO_BOX
 
     # ------------------------------------------------------------------ equalities
     def eq_qdd(self, L: Array, b: Array, *, object_only: bool = False, rows: slice | None = None) -> None:
@@ -155,6 +160,9 @@ class Writer:
 
     def ineq_tau(self, L: Array | None, lo: Array | float | None, hi: Array | float | None) -> None:
         """``lo <= L tau <= hi`` (``L=None``: the identity, e.g. the torque box)."""
+        if L is None and lo is self._box[0] and hi is self._box[1]:  # the bounds of the last step, checked then
+            self.elim.tau_box(self.Gz, lo, hi, self.hl, self.h)  # type: ignore[arg-type]
+            return
         if (
             L is None
             and not self.soft
@@ -164,6 +172,7 @@ class Writer:
             and lo.shape == hi.shape == self.h.shape
         ):
             self.elim.tau_box(self.Gz, lo, hi, self.hl, self.h)  # the hard torque box: rows and sides in one pass
+            self._box = (lo, hi)
             return
         Gz = self._rows(lo is not None and hi is not None)
         shift = np.zeros(Gz.shape[0])

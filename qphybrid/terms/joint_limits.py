@@ -147,6 +147,30 @@ def _bounds(
 
 
 @kernel
+def _bounds_sides(
+    C: Array,
+    q: Array,
+    v: Array,
+    qx: NDArray[np.intp],
+    vx: NDArray[np.intp],
+    is_open: bool,
+    out: Array,
+    tol: float,
+    h: Array,
+) -> None:
+    """:func:`_bounds`, then the sides of the soft two-sided rows: ``h = [hi; -lo]`` (compiled).
+
+    The layout of :meth:`qphybrid.assembler.Writer.ineq_sides` for a soft limit (``h`` has twice
+    as many entries as ``out`` has columns).
+    """
+    _bounds(C, q, v, qx, vx, is_open, out, tol)
+    n = out.shape[1]
+    for k in range(n):
+        h[k] = out[1, k]
+        h[n + k] = -out[0, k]
+
+
+@kernel
 def _active(a: Array, vx: NDArray[np.intp], lo_t: Array, hi_t: Array) -> NDArray[np.int8]:
     """``+1`` where ``a[vx_k] >= hi_t_k``, ``-1`` where ``a[vx_k] <= lo_t_k`` (both: 0), else 0 (compiled)."""
     n = vx.shape[0]
@@ -246,6 +270,7 @@ class JointLimitBounds(Term):
         self._nq_need = int(self._qxi.max()) + 1 if keep.size else 0
         self._nv_need = int(self._vx.max()) + 1 if keep.size else 0
         self._out = np.empty((4, keep.size))
+        self._h_shape = (2 * keep.size,)  # the sides of the soft rows, [hi; -lo]
         self._out[0], self._out[1] = -np.inf, np.inf
         self._out[2], self._out[3] = -np.inf, np.inf
         self._tol = 0.0
@@ -290,6 +315,10 @@ class JointLimitBounds(Term):
 
     def fill(self, w: Writer, ctx: StepContext, command: Command) -> None:
         # the bounds and the thresholds of active(), at a bound to within tol (1 + |bound|), in one pass
+        h = w.h
+        if w.soft and h.shape == self._h_shape:  # the rows' sides too (Writer.ineq_sides)
+            _bounds_sides(self._C, ctx.q, ctx.v, self._qxi, self._vx, self._open, self._out, self._tol, h)
+            return
         _bounds(self._C, ctx.q, ctx.v, self._qxi, self._vx, self._open, self._out, self._tol)
         w.ineq_sides(self.lo, self.hi)
 
