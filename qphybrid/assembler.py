@@ -161,7 +161,7 @@ class Writer:
     def ineq_tau(self, L: Array | None, lo: Array | float | None, hi: Array | float | None) -> None:
         """``lo <= L tau <= hi`` (``L=None``: the identity, e.g. the torque box)."""
         if L is None and lo is self._box[0] and hi is self._box[1]:  # the bounds of the last step, checked then
-            self.elim.tau_box(self.Gz, lo, hi, self.hl, self.h)  # type: ignore[arg-type]
+            self.elim.tau_box(self.Gz, lo, hi, self.hl, self.h)
             return
         if (
             L is None
