@@ -269,3 +269,21 @@ def test_torque_box_writer_checks_new_bounds():
     with pytest.raises((ShapeError, ValueError)):
         w.ineq_tau(None, box.lower[:-1].copy(), box.upper[:-1].copy())
     assert sol.tau.shape == (qp.na,)
+
+
+def test_a_subclass_with_its_own_fill_is_filled():
+    from qphybrid.terms import Unilateral, WrenchMetric
+
+    class Counted(Unilateral):
+        calls = 0
+
+        def fill(self, w, ctx, command):
+            Counted.calls += 1
+
+    assert not Unilateral.fills and not WrenchMetric.fills and Counted.fills
+    asm, q, v, qp = cooperative_qp()
+    term = Counted(qp)
+    term.name = "extra_unilateral"
+    qp2 = HybridQP(asm, limits=[term])
+    qp2.solve(q, v, command(asm, q, v))
+    assert Counted.calls == 1

@@ -17,7 +17,7 @@ and limits (``lo <= L y <= hi``, hard, or soft with one slack per row and the co
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 if TYPE_CHECKING:
     from qphybrid.assembler import Writer
@@ -57,6 +57,11 @@ class Term(ABC):
     name: str = "term"
     #: the term writes something each step (False: :meth:`prepare` writes all of it, :meth:`fill` is empty)
     fills: bool = True
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if "fill" in cls.__dict__ and "fills" not in cls.__dict__:
+            cls.fills = True  # a subclass's own fill writes rows, whatever its base said
 
     @abstractmethod
     def shape(self, qp: HybridQP, command: Command) -> Shape:
