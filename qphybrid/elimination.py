@@ -197,14 +197,18 @@ def _decode_step(
     jl: Array,
     out: Array,
     flags: NDArray[np.int8],
-) -> tuple[int, int]:
+    s0: int,
+    s1: int,
+) -> tuple[int, int, float]:
     """:func:`_decode` into ``out = [qdd (nv); tau]``, and the flags of the bounds the solution is at (compiled).
 
     ``qdd`` is ``z[:nv]`` unless ``reduced``.  ``flags = [torque (n_act); joint limits]``: ``-1``
     where ``tau_i <= box[0, i]`` (it wins), ``+1`` where ``tau_i >= box[1, i]``; ``+1`` where
     ``qdd[vx_k] >= jl[3, k]``, ``-1`` where ``qdd[vx_k] <= jl[2, k]`` (both: 0); else 0 (the
     thresholds of :attr:`qphybrid.command.Solution.limit_active` and
-    :meth:`qphybrid.terms.JointLimitBounds.active`).  Returns the number of non-zero flags of each.
+    :meth:`qphybrid.terms.JointLimitBounds.active`).  Returns the number of non-zero flags of each,
+    and the largest of ``z[s0:s1]`` (the slacks; 0 when there are none), the first of equal ones as
+    Python's ``max``.
     """
     na, nq = M_a.shape
     nc = K.shape[1]
@@ -240,7 +244,13 @@ def _decode_step(
         f = (1 if x >= jl[3, k] else 0) - (1 if x <= jl[2, k] else 0)
         flags[na + k] = f
         n_jl += f != 0
-    return n_tau, n_jl
+    best = 0.0
+    if s1 > s0:
+        best = z[s0]
+        for i in range(s0 + 1, s1):
+            if z[i] > best:
+                best = z[i]
+    return n_tau, n_jl, best
 
 
 def object_inverse_inertia(assembly: Assembly) -> Array | None:

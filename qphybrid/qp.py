@@ -437,25 +437,21 @@ class HybridQP:
             res = solver.solve(lay.problem)
         x = res.x  # a fresh array per solve: the views below are safe to keep
         lam = x[self.elim.lam]
-        sol = _new(Solution)
-        fields = sol.__dict__
         dec = self._decode_args
         if dec is not None:  # fresh buffers (a Solution is kept): [qdd; tau] and the flags [torque; joint limits]
             out = np.empty(nv + na)
             flags = np.empty(self._n_flags, dtype=np.int8)
-            n_tau, n_jl = _decode_step(x, *dec, out, flags)  # type: ignore[call-arg]
+            span = lay.slack_span
+            n_tau, n_jl, max_slack = _decode_step(x, *dec, out, flags, span.start, span.stop)  # type: ignore[call-arg]
             qdd, tau, limit_active, jl_active = out[:nv], out[nv:], flags[:na], flags[na:]
-            # Solution's cached properties, as they compute them
-            fields["active_limits"] = tuple(compress(self.joint_names, limit_active.tolist())) if n_tau else ()
-            if not n_jl:
-                fields["active_joint_limits"] = ()
         else:
             qdd, tau, lam = self.elim.decode(x)
             jl = self.joint_limits
             limit_active = _torque_limit_active(tau, self._lo_active, self._hi_active)
             jl_active = _NO_JOINT_LIMITS if jl is None else jl.active(qdd)
-        # the slacks are finite (the solver checked x) and consecutive in x: their max is max_slack
-        fields["max_slack"] = max(x[lay.slack_span].tolist(), default=0.0)
+            max_slack = max(x[lay.slack_span].tolist(), default=0.0)
+        sol = _new(Solution)
+        fields = sol.__dict__
         fields.update(
             tau=tau,
             qdd=qdd,
@@ -477,6 +473,13 @@ class HybridQP:
             objective=res.obj,
             result=res,
         )
+        # Solution's cached properties, as they compute them: the slacks are finite (the solver checked x)
+        # and consecutive in x
+        fields["max_slack"] = max_slack
+        if dec is not None:
+            fields["active_limits"] = tuple(compress(self.joint_names, limit_active.tolist())) if n_tau else ()
+            if not n_jl:
+                fields["active_joint_limits"] = ()
         return sol
 
     def variant(self, **changes: Any) -> HybridQP:

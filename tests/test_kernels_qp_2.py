@@ -55,7 +55,10 @@ def test_decode_step_equals_the_kernels_it_fuses(reduced, na, nu, nc, n_jl):
     jl[2] -= 0.5
     jl[3] += 0.5
     out, flags = np.full(nv + na, np.nan), np.full(na + n_jl, 7, np.int8)
-    n_tau, n_jl_active = _decode_step(z, M_a, h_a, J_aT, K, k0, nq, reduced, box, vx, jl, out, flags)
+    s0, s1 = nq + nc, z.size
+    n_tau, n_jl_active, best = _decode_step(z, M_a, h_a, J_aT, K, k0, nq, reduced, box, vx, jl, out, flags, s0, s1)
+    assert best == max(z[s0:s1].tolist()) and type(best) is float
+    assert _decode_step(z, M_a, h_a, J_aT, K, k0, nq, reduced, box, vx, jl, out, flags, s1, s1)[2] == 0.0
     qdd_ref, tau_ref = _decode(z, M_a, h_a, J_aT, K, k0, nq, reduced)
     qdd_ref = qdd_ref if reduced else z[:nv]
     np.testing.assert_array_equal(out[:nv], qdd_ref)  # the same sums in the same order
