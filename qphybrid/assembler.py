@@ -55,6 +55,16 @@ def _arm_cost(diag: Array, q: Array, w2: float, target: Array) -> None:
         q[i] -= w2 * target[i]
 
 
+@kernel
+def _restore(P: Array, P_base: Array, q: Array, q_base: Array) -> None:
+    """``P[:] = P_base``, ``q[:] = q_base`` (compiled, one call): the base objective of a step."""
+    for i in range(P.shape[0]):
+        for j in range(P.shape[1]):
+            P[i, j] = P_base[i, j]
+    for i in range(q.shape[0]):
+        q[i] = q_base[i]
+
+
 class Writer:
     """A term's view of the problem: its equality and inequality rows, its slacks and residual variables.
 
@@ -356,8 +366,7 @@ class Layout:
     def step(self, ctx: Any, command: Command) -> None:
         """:meth:`begin` then :meth:`fill`: the problem of this step."""
         prob = self.problem
-        prob.P[:] = self.P_base
-        prob.q[:] = self.q_base
+        _restore(prob.P, self.P_base, prob.q, self.q_base)  # the same shapes: allocated together
         self._tau_map = None
         if self.elim.n_dyn:
             self.elim.dynamics_rows(self.dyn_A, self.dyn_b)

@@ -290,3 +290,29 @@ def test_a_subclass_with_its_own_fill_is_filled():
     qp2 = HybridQP(asm, limits=[term])
     qp2.solve(q, v, command(asm, q, v))
     assert Counted.calls == 1
+
+
+def test_restore_copies_the_base_objective():
+    from qphybrid.assembler import _restore
+
+    P, q = np.full((5, 5), np.nan), np.full(5, np.nan)
+    P_base, q_base = RNG.standard_normal((5, 5)), RNG.standard_normal(5)
+    _restore(P, P_base, q, q_base)
+    np.testing.assert_array_equal(P, P_base)
+    np.testing.assert_array_equal(q, q_base)
+
+
+def test_layout_step_equals_begin_then_fill():
+    asm, q, v, qp = cooperative_qp()
+    cmd = command(asm, q, v)
+    qp.solve(q, v, cmd)
+    lay = qp._last
+    prob = lay.problem
+    lay.step(qp.context, cmd)
+    stepped = prob.P.copy(), prob.q.copy(), prob._stacked[0].copy(), prob._stacked[1].copy()
+    prob.P[:] = np.nan
+    prob.q[:] = np.nan
+    lay.begin()
+    lay.fill(qp.context, cmd)
+    for a, b in zip(stepped, (prob.P, prob.q, prob._stacked[0], prob._stacked[1]), strict=True):
+        np.testing.assert_array_equal(a, b)
