@@ -109,13 +109,21 @@ class Writer:
         self._box: tuple[Any, Any] = _NO_BOX
 
     # ------------------------------------------------------------------ equalities
-    def eq_qdd(self, L: Array, b: Array, *, object_only: bool = False, rows: slice | None = None) -> None:
+    def eq_qdd(
+        self, L: Array, b: Array, *, object_only: bool = False, rows: slice | None = None, negate: bool = False
+    ) -> None:
         """Rows ``L qdd = b`` (``L`` is ``k x nv``); ``rows`` picks part of this term's equalities.
 
-        ``b`` may be this writer's own :attr:`b` (a term that wrote its right-hand side there).
+        ``b`` may be this writer's own :attr:`b` (a term that wrote its right-hand side there);
+        ``negate``: the rows are ``L qdd = -b``.
         """
+        if rows is None and type(b) is np.ndarray and b is not self.b:  # b copied (or negated) by the mapping
+            self.elim.qdd_rows_from(L, self.Az, self.b, b, -1.0 if negate else 1.0, object_only=object_only)
+            return
         Az, bb = (self.Az, self.b) if rows is None else (self.Az[rows], self.b[rows])
-        if b is not bb:
+        if negate:
+            np.negative(b, out=bb)
+        elif b is not bb:
             bb[:] = b
         self.elim.qdd_rows(L, Az, bb, object_only=object_only)
 

@@ -93,6 +93,16 @@ def _qdd_rows_reduced(L: Array, K: Array, k0: Array, A: Array, b: Array, lam0: i
 
 
 @kernel
+def _qdd_rows_from(
+    L: Array, K: Array, k0: Array, A: Array, b: Array, lam0: int, object_only: bool, rhs: Array, sign: float
+) -> None:
+    """``b = sign * rhs``, then :func:`_qdd_rows_reduced` (compiled, one call; ``sign`` is 1 or -1)."""
+    for i in range(b.shape[0]):
+        b[i] = sign * rhs[i]
+    _qdd_rows_reduced(L, K, k0, A, b, lam0, object_only)
+
+
+@kernel
 def _tau_rows(L: Array, identity: bool, M_a: Array, J_aT: Array, h_a: Array, A: Array, b: Array, lam0: int) -> None:
     """Rows ``L tau`` with ``tau = M_a qdd + h_a - J_a^T lam`` (compiled): ``A = [L M_a, -L J_a^T]``, ``b -= L h_a``.
 
@@ -347,6 +357,30 @@ class Elimination:
             self._check_rows(L, self.nv, A, b)
             self._fit(key)
         _qdd_rows_reduced(L, self.K, self.k0, A, b, self.lam.start, object_only)
+
+    def qdd_rows_from(
+        self, L: Array, A: Array, b: Array, rhs: Array, sign: float, *, object_only: bool = False
+    ) -> None:
+        """:meth:`qdd_rows` with ``b = sign * rhs`` written first (``sign``: 1 or -1; ``rhs`` has ``b``'s shape)."""
+        if not self.reduced:
+            if sign < 0:
+                np.negative(rhs, out=b)
+            else:
+                b[:] = rhs
+            A[:, : self.nv] = L
+            return
+        key = (L.shape, A.shape, b.shape, rhs.shape, rhs.dtype)
+        if key not in self._fits:
+            if rhs.shape != b.shape or rhs.dtype != np.float64:  # as NumPy assigns it (broadcast, cast)
+                if sign < 0:
+                    np.negative(rhs, out=b)
+                else:
+                    b[:] = rhs
+                self.qdd_rows(L, A, b, object_only=object_only)
+                return
+            self._check_rows(L, self.nv, A, b)
+            self._fit(key)
+        _qdd_rows_from(L, self.K, self.k0, A, b, self.lam.start, object_only, rhs, sign)
 
     def _check_rows(self, L: Array | None, width: int, A: Array, b: Array) -> None:
         """The kernels do not check their bounds: a term's rows must fit (as NumPy's products would insist)."""

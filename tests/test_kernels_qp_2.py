@@ -316,3 +316,41 @@ def test_layout_step_equals_begin_then_fill():
     lay.fill(qp.context, cmd)
     for a, b in zip(stepped, (prob.P, prob.q, prob._stacked[0], prob._stacked[1]), strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("negate", [False, True])
+@pytest.mark.parametrize("elimination", ["reduced", "torques"])
+def test_eq_qdd_with_its_right_hand_side_equals_the_copy_first_path(negate, elimination):
+    from qphybrid.elimination import _qdd_rows_from, _qdd_rows_reduced
+
+    asm, q, v, qp = cooperative_qp(elimination=elimination)
+    qp.solve(q, v, command(asm, q, v))
+    el = qp.elim
+    L = RNG.standard_normal((4, el.nv))
+    rhs = RNG.standard_normal(4)
+    A1, b1 = np.zeros((4, el.nz)), np.zeros(4)
+    A2, b2 = np.zeros((4, el.nz)), np.zeros(4)
+    el.qdd_rows_from(L, A1, b1, rhs, -1.0 if negate else 1.0)
+    b2[:] = -rhs if negate else rhs
+    el.qdd_rows(L, A2, b2)
+    np.testing.assert_array_equal(A1, A2)
+    np.testing.assert_array_equal(b1, b2)
+    if el.reduced:  # the kernel alone
+        A3, b3 = np.zeros((4, el.nz)), np.full(4, np.nan)
+        _qdd_rows_from(L, el.K, el.k0, A3, b3, el.lam.start, False, rhs, -1.0 if negate else 1.0)
+        A4, b4 = np.zeros((4, el.nz)), -rhs if negate else rhs.copy()
+        _qdd_rows_reduced(L, el.K, el.k0, A4, b4, el.lam.start, False)
+        np.testing.assert_array_equal(A3, A4)
+        np.testing.assert_array_equal(b3, b4)
+    # a right-hand side NumPy broadcasts, or casts, takes the copy-first path
+    A5, b5 = np.zeros((4, el.nz)), np.zeros(4)
+    el.qdd_rows_from(L, A5, b5, np.array([2.0]), 1.0)
+    A6, b6 = np.zeros((4, el.nz)), np.full(4, 2.0)
+    el.qdd_rows(L, A6, b6)
+    np.testing.assert_array_equal(b5, b6)
+    el.qdd_rows_from(L, A5, b5, np.arange(4), 1.0)
+    b7 = np.arange(4.0)
+    el.qdd_rows(L, A6, b7)
+    np.testing.assert_array_equal(b5, b7)
+    with pytest.raises((ShapeError, ValueError)):  # as qdd_rows: ShapeError, or NumPy's for "torques"
+        el.qdd_rows_from(np.zeros((4, el.nv + 1)), A1, b1, rhs, 1.0)

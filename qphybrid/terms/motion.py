@@ -65,9 +65,9 @@ class ConstraintConsistency(Term):
     def fill(self, w: Writer, ctx: StepContext, command: Command) -> None:
         if self.kd or self.kp:  # the rows' b, in place
             _consistency_rhs(ctx.drift, ctx.J, ctx.v, ctx.phi, self.kd, self.kp, w.b)
+            w.eq_qdd(ctx.J, w.b)
         else:
-            np.negative(ctx.drift, out=w.b)
-        w.eq_qdd(ctx.J, w.b)
+            w.eq_qdd(ctx.J, ctx.drift, negate=True)
 
 
 _ARM_COLUMNS: dict[int, tuple[IntArray, int, bool]] = {}
