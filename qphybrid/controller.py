@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from time import perf_counter
 from typing import Any, Literal
 
 import numpy as np
@@ -273,25 +274,25 @@ class HybridController:
         else:
             sf, gw = self._forces(state, forces)
         qp = self.qp
-        ctx = qp.evaluate(q, v, tt, surface_forces=sf, grasp_wrenches=gw)
+        ctx = qp._evaluate(q, v, tt, sf, gw)  # HybridQP.evaluate, the forces as arguments
         extra = self._posture(ctx.q, ctx.v)
         d = self.law.update(tt, ctx, self.mode)
         mode = "torque" if self.mode == "torque" else "hard"
         cmd = d.command(self.mode, extra, internal_weight=self._internal_weight)
         try:
-            sol = qp.solve_step(cmd)
+            sol = qp._solve(cmd, perf_counter())  # HybridQP.solve_step
         except QPSolveError:
             soft = d.soft_command(self._soft, extra)
             if soft is None:
                 raise
-            sol = qp.solve_step(soft)
+            sol = qp._solve(soft, perf_counter())
             cmd, mode = soft, "soft"
         else:  # hard tasks that push a joint through its limit: the tasks yield (qphybrid.terms.joint_limits)
             # (the slacks are finite: the solver checked x; max_slack bounds the joint-limit slack)
             if mode == "hard" and sol.max_slack > JOINT_LIMIT_SLACK_TOL and _jl_slack(sol) > JOINT_LIMIT_SLACK_TOL:
                 soft = d.soft_command(self._soft, extra)
                 if soft is not None:
-                    sol = qp.solve_step(soft)
+                    sol = qp._solve(soft, perf_counter())
                     cmd, mode = soft, "soft"
         #: the command of the last step, as the QP solved it (for inspection and benchmarks)
         self.last_command = cmd

@@ -388,6 +388,15 @@ class HybridQP:
         self.elim.update()
         return ctx
 
+    def _evaluate(self, q: ArrayLike, v: ArrayLike, t: float, surface_forces: Any, grasp_wrenches: Any) -> StepContext:
+        """:meth:`evaluate` with the measured forces as arguments (the controller's path)."""
+        qa, va = _states(q, v, self.nq_config, self.nv)
+        ctx = self.context.update(
+            qa, va, t, surface_forces=surface_forces, grasp_wrenches=grasp_wrenches, residual=self.kp > 0
+        )
+        self.elim.update()
+        return ctx
+
     def solve(self, q: ArrayLike, v: ArrayLike, command: Command) -> Solution:
         """Solve the QP at state ``(q, v)`` for ``command``: the torques, and the rest, in a :class:`Solution`.
 
