@@ -256,10 +256,10 @@ def _decode_step(
         n_jl += f != 0
     best = 0.0
     if s1 > s0:
-        best = z[s0]
+        best = float(z[s0])
         for i in range(s0 + 1, s1):
             if z[i] > best:
-                best = z[i]
+                best = float(z[i])
     return n_tau, n_jl, best
 
 
