@@ -18,7 +18,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from formulations.errors import NonFiniteError, ParameterError, ShapeError
 from formulations.grasp import grasp_matrix, internal_force
-from qphybrid._checks import _opt_vector, _weight
+from qphybrid._checks import _vec, _weight
 from qphybrid.problem import QPResult
 from qphybrid.tasks import AccelerationTask
 
@@ -63,23 +63,33 @@ class Command:
         for t in tasks:
             if not isinstance(t, AccelerationTask):
                 raise ParameterError(f"Command tasks must be AccelerationTask instances, got {type(t).__name__}")
-        if tasks is not self.tasks:
-            object.__setattr__(self, "tasks", tasks)
-        object.__setattr__(self, "lam", _opt_vector(self.lam, "Command lam"))
-        object.__setattr__(self, "f_int", _opt_vector(self.f_int, "Command f_int"))
-        object.__setattr__(self, "tau", _opt_vector(self.tau, "Command tau"))
-        object.__setattr__(self, "lam_weight", _weight(self.lam_weight, "Command lam_weight"))
-        object.__setattr__(self, "tau_weight", _weight(self.tau_weight, "Command tau_weight"))
+        lam, f_int, tau = self.lam, self.f_int, self.tau
+        lam = None if lam is None else _vec(lam, "Command lam")
+        f_int = None if f_int is None else _vec(f_int, "Command f_int")
+        tau = None if tau is None else _vec(tau, "Command tau")
+        lam_weight = _weight(self.lam_weight, "Command lam_weight")
+        tau_weight = _weight(self.tau_weight, "Command tau_weight")
         fw = _weight(self.f_int_weight, "Command f_int_weight")
         if isinstance(fw, np.ndarray):
             raise ParameterError("Command f_int_weight must be a scalar")
-        object.__setattr__(self, "f_int_weight", fw)
-        object.__setattr__(self, "lam_hard", bool(self.lam_hard))
-        if self.lam_hard and self.lam is None:
+        lam_hard = bool(self.lam_hard)
+        if lam_hard and lam is None:
             raise ParameterError("Command lam_hard=True needs lam")
-        for vec, w, name in ((self.lam, self.lam_weight, "lam"), (self.tau, self.tau_weight, "tau")):
-            if isinstance(w, np.ndarray) and (vec is None or w.shape != vec.shape):
-                raise ShapeError(f"Command {name}_weight must be a scalar or match {name}'s shape")
+        if isinstance(lam_weight, np.ndarray) and (lam is None or lam_weight.shape != lam.shape):
+            raise ShapeError("Command lam_weight must be a scalar or match lam's shape")
+        if isinstance(tau_weight, np.ndarray) and (tau is None or tau_weight.shape != tau.shape):
+            raise ShapeError("Command tau_weight must be a scalar or match tau's shape")
+        # the checked values, at once (a frozen dataclass: not through its __setattr__)
+        self.__dict__.update(
+            tasks=tasks,
+            lam=lam,
+            f_int=f_int,
+            tau=tau,
+            lam_weight=lam_weight,
+            tau_weight=tau_weight,
+            f_int_weight=fw,
+            lam_hard=lam_hard,
+        )
 
 
 # --------------------------------------------------------------------------- options
