@@ -24,7 +24,7 @@ from qphybrid.problem import Problem
 from qphybrid.qp import HybridQP, ObjectAccelerationTask, _torque_limit_active, posture_task
 from qphybrid.terms.joint_limits import _active, _bounds, _bounds_sides
 from qphybrid.terms.regularization import Regularization
-from tests.scenes import two_arms_box, two_arms_box_q
+from tests.scenes import two_arms_box, two_arms_box_on_table, two_arms_box_q
 
 RNG = np.random.default_rng(20261222)
 
@@ -72,8 +72,8 @@ def test_decode_step_equals_the_kernels_it_fuses(reduced, na, nu, nc, n_jl):
     assert (n_tau, n_jl_active) == (np.count_nonzero(t_flags), np.count_nonzero(j_flags))
 
 
-def cooperative_qp(**options):
-    asm = two_arms_box(7)
+def cooperative_qp(table=False, **options):
+    asm = two_arms_box_on_table(7) if table else two_arms_box(7)
     q = two_arms_box_q(asm)
     v = asm.project_velocity(q, 0.5 * RNG.standard_normal(asm.nv))
     return asm, q, v, HybridQP(asm, **options)
@@ -209,19 +209,21 @@ def test_posture_into_equals_the_formula():
     "options", [{}, {"load_sharing": "torque"}, {"elimination": "torques"}, {"baumgarte": (1.0, 1.0)}]
 )
 @pytest.mark.parametrize("lam", [None, "hard", "soft"])
-def test_regularization_decided_per_layout_equals_the_general_path(options, lam):
-    asm, q, v, qp = cooperative_qp(**options)
+@pytest.mark.parametrize("table", [False, True])
+def test_regularization_decided_per_layout_equals_the_general_path(options, lam, table):
+    asm, q, v, qp = cooperative_qp(table, **options)
     kw = {}
     if lam is not None and qp.n_surf:
         kw = {"lam": np.ones(qp.n_surf), "lam_hard": lam == "hard"}
-    cmd = Command(tasks=command(asm, q, v).tasks, **kw)
+    cmd = Command(tasks=command(asm, q, v, hard=not table).tasks, **kw)  # (on the table: 6 hard rows overdetermine)
     qp.solve(q, v, cmd)
     lay = qp._last
     reg = next(t for t in lay.terms if isinstance(t, Regularization))
     P_fast, q_fast = lay.problem.P.copy(), lay.problem.q.copy()
     diag, reg._diag = reg._diag, None  # the general path, on the same rows
+    fixed, reg._fixed = reg._fixed, None
     lay.step(qp.context, cmd)
-    reg._diag = diag
+    reg._diag, reg._fixed = diag, fixed
     np.testing.assert_array_equal(lay.problem.P, P_fast)
     np.testing.assert_array_equal(lay.problem.q, q_fast)
 
@@ -354,3 +356,34 @@ def test_eq_qdd_with_its_right_hand_side_equals_the_copy_first_path(negate, elim
     np.testing.assert_array_equal(b5, b7)
     with pytest.raises((ShapeError, ValueError)):  # as qdd_rows: ShapeError, or NumPy's for "torques"
         el.qdd_rows_from(np.zeros((4, el.nv + 1)), A1, b1, rhs, 1.0)
+
+
+@pytest.mark.parametrize("options", [{}, {"load_sharing": "torque"}, {"weights": None}])
+@pytest.mark.parametrize("lam", [None, "hard", "soft"])
+@pytest.mark.parametrize("tau", [True, False])
+@pytest.mark.parametrize("table", [False, True])
+def test_regularization_fixed_without_tasks_equals_the_general_path(options, lam, tau, table):
+    """A torque-level command (no motion task): the decisions fixed by the layout, as the general path makes them."""
+    from qphybrid.command import Weights
+
+    if "weights" in options:
+        options = {"weights": Weights(load_sharing=1e-12)}
+    _asm, q, v, qp = cooperative_qp(table, **options)
+    kw = {}
+    if lam is not None and qp.n_surf:
+        kw = {"lam": np.ones(qp.n_surf), "lam_hard": lam == "hard"}
+    if tau:
+        kw["tau"] = RNG.standard_normal(qp.na)
+    cmd = Command(**kw)
+    qp.solve(q, v, cmd)
+    lay = qp._last
+    reg = next(t for t in lay.terms if isinstance(t, Regularization))
+    if tau or options.get("load_sharing") == "torque":
+        assert (reg._fixed is not None) == (lam != "soft" or not qp.n_surf)
+    P_fast, q_fast = lay.problem.P.copy(), lay.problem.q.copy()
+    fixed, reg._fixed = reg._fixed, None
+    diag, reg._diag = reg._diag, None
+    lay.step(qp.context, cmd)
+    reg._fixed, reg._diag = fixed, diag
+    np.testing.assert_array_equal(lay.problem.P, P_fast)
+    np.testing.assert_array_equal(lay.problem.q, q_fast)

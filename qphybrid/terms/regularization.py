@@ -26,6 +26,7 @@ from formulations.jit import kernel
 from qphybrid.terms.base import Shape, Term
 from qphybrid.terms.forces import SurfaceForce
 from qphybrid.terms.motion import MotionTask, arm_columns
+from qphybrid.terms.torques import TorqueCost
 
 if TYPE_CHECKING:
     from qphybrid.assembler import Writer
@@ -123,15 +124,19 @@ class Regularization(Term):
         self._diag: tuple[int, ...] | None = None
         #: the augmented term is needed when a joint task covers every arm joint (with :attr:`_diag`)
         self._augment = True
+        #: a layout without motion tasks whose decisions are all fixed: whether the augmented term is needed
+        self._fixed: bool | None = None
 
     def shape(self, qp: HybridQP, command: Command) -> Shape:
         return Shape()
 
     def prepare(self, w: Writer) -> None:
-        """What :meth:`fill` decides once a soft joint task covers every arm joint, for this layout.
+        """What :meth:`fill` decides from the layout alone.
 
-        Then the null space is empty, and whether ``P`` is definite depends on the layout alone
-        when it has no other soft task and its surface forces (if any) are hard.
+        Once a soft joint task covers every arm joint, the null space is empty, and whether ``P``
+        is definite depends on the layout alone when it has no other soft task and its surface
+        forces (if any) are hard.  Without motion tasks (a torque-level law) everything is fixed
+        when the null-space term is left out (a torque term, or no arm joint).
         """
         qp, lay = self.qp, w.layout
         tasks = [t for t in lay.terms if isinstance(t, MotionTask)]
@@ -139,6 +144,20 @@ class Regularization(Term):
         soft = any(t.kind.startswith("soft") for t in tasks)
         lam = [t for t in lay.terms if isinstance(t, SurfaceForce)]
         lam_soft = any(not t.hard for t in lam)
+        if not tasks and not lam_soft:
+            torque_term = qp.torque_scale is not None or any(isinstance(t, TorqueCost) and t.target for t in lay.terms)
+            joints_covered = qp.na == 0
+            if qp.weights.regularization > 0 and not (torque_term or joints_covered):
+                return  # the null space of J_c, at each step
+            lam_fixed = bool(lam) and qp.weights.augmented > 0
+            definite = (
+                qp.elim.reduced
+                and joints_covered
+                and (qp.n_g == 0 or qp.W is not None)
+                and (qp.n_surf == 0 or lam_fixed)
+            )
+            self._fixed = qp.weights.augmented > 0 and lay.A.shape[0] > 0 and not definite
+            return
         if not diag or soft or lam_soft:
             return
         lam_fixed = bool(lam) and qp.weights.augmented > 0
@@ -147,6 +166,11 @@ class Regularization(Term):
         self._augment = qp.weights.augmented > 0 and lay.A.shape[0] > 0 and not definite
 
     def fill(self, w: Writer, ctx: StepContext, command: Command) -> None:
+        fixed = self._fixed
+        if fixed is not None:  # no motion task: decided by the layout
+            if fixed:
+                _augmented_cost(w.P, w.q, w.layout.A, w.layout.b, 2.0 * self.qp.weights.augmented)
+            return
         diag = self._diag
         if diag is not None:  # the usual posture task: a positive scalar weight on every arm joint
             step_rows = self.qp._step_rows
