@@ -33,6 +33,8 @@ IntArray = NDArray[np.intp]
 
 __all__ = ["Layout", "Writer"]
 
+_NO_BOX = (object(), object())  # no torque box checked yet (matches no bounds)
+
 
 @kernel
 def _shifted_sides(lo: Array, hi: Array, shift: Array, hl: Array, h: Array) -> None:
@@ -53,6 +55,16 @@ def _arm_cost(diag: Array, q: Array, w2: float, target: Array) -> None:
         q[i] -= w2 * target[i]
 
 
+@kernel
+def _restore(P: Array, P_base: Array, q: Array, q_base: Array) -> None:
+    """``P[:] = P_base``, ``q[:] = q_base`` (compiled, one call): the base objective of a step."""
+    for i in range(P.shape[0]):
+        for j in range(P.shape[1]):
+            P[i, j] = P_base[i, j]
+    for i in range(q.shape[0]):
+        q[i] = q_base[i]
+
+
 class Writer:
     """A term's view of the problem: its equality and inequality rows, its slacks and residual variables.
 
@@ -67,6 +79,7 @@ class Writer:
         "G",
         "Gz",
         "P",
+        "_box",
         "b",
         "diag",
         "e",
@@ -92,15 +105,25 @@ class Writer:
         self.G, self.h, self.hl, self.Gz = layout.G[ineq], layout.h[ineq], layout.hl[ineq], layout.G[ineq, :nz0]
         self.ineq_rows, self.slacks, self.e = ineq, slacks, e
         self.soft = shape.soft > 0
+        #: the bounds of the last hard torque box (:meth:`ineq_tau`): float vectors of this writer's size
+        self._box: tuple[Any, Any] = _NO_BOX
 
     # ------------------------------------------------------------------ equalities
-    def eq_qdd(self, L: Array, b: Array, *, object_only: bool = False, rows: slice | None = None) -> None:
+    def eq_qdd(
+        self, L: Array, b: Array, *, object_only: bool = False, rows: slice | None = None, negate: bool = False
+    ) -> None:
         """Rows ``L qdd = b`` (``L`` is ``k x nv``); ``rows`` picks part of this term's equalities.
 
-        ``b`` may be this writer's own :attr:`b` (a term that wrote its right-hand side there).
+        ``b`` may be this writer's own :attr:`b` (a term that wrote its right-hand side there);
+        ``negate``: the rows are ``L qdd = -b``.
         """
+        if rows is None and type(b) is np.ndarray and b is not self.b:  # b copied (or negated) by the mapping
+            self.elim.qdd_rows_from(L, self.Az, self.b, b, -1.0 if negate else 1.0, object_only=object_only)
+            return
         Az, bb = (self.Az, self.b) if rows is None else (self.Az[rows], self.b[rows])
-        if b is not bb:
+        if negate:
+            np.negative(b, out=bb)
+        elif b is not bb:
             bb[:] = b
         self.elim.qdd_rows(L, Az, bb, object_only=object_only)
 
@@ -155,6 +178,9 @@ class Writer:
 
     def ineq_tau(self, L: Array | None, lo: Array | float | None, hi: Array | float | None) -> None:
         """``lo <= L tau <= hi`` (``L=None``: the identity, e.g. the torque box)."""
+        if L is None and lo is self._box[0] and hi is self._box[1]:  # the bounds of the last step, checked then
+            self.elim.tau_box(self.Gz, lo, hi, self.hl, self.h)
+            return
         if (
             L is None
             and not self.soft
@@ -164,6 +190,7 @@ class Writer:
             and lo.shape == hi.shape == self.h.shape
         ):
             self.elim.tau_box(self.Gz, lo, hi, self.hl, self.h)  # the hard torque box: rows and sides in one pass
+            self._box = (lo, hi)
             return
         Gz = self._rows(lo is not None and hi is not None)
         shift = np.zeros(Gz.shape[0])
@@ -204,7 +231,8 @@ class Writer:
     def cost_columns(self, cols: IntArray, target: Array, weight: float | Array) -> None:
         """``weight |z[cols] - target|^2`` on columns of ``z`` (arm accelerations, ``lam`` entries)."""
         w2 = 2.0 * weight
-        if cols.size == self.elim.na and self.layout.arm_block(cols):
+        lay = self.layout
+        if cols is lay._actuated or (cols.size == self.elim.na and lay.arm_block(cols)):
             if type(w2) is float and target.shape == cols.shape:  # the usual posture task: one pass
                 _arm_cost(self.diag, self.q, w2, target)
                 return
@@ -313,7 +341,11 @@ class Layout:
         self._actuated = elim.ctx.joint_columns(None)  # the context's own array, the same object every step
         #: ``(name, columns of z)`` of each soft term's slacks (:attr:`soft_groups` moved by ``nz0``)
         self.slack_columns = [(name, slice(nz0 + sl.start, nz0 + sl.stop)) for name, sl in self.soft_groups]
-        self._fills = [(term.fill, w) for term, w in zip(terms, self.writers, strict=True)]
+        #: the columns of every slack (they are consecutive)
+        self.slack_span = slice(nz0, nz0 + n_soft)
+        # the terms' bound fill methods, paired with their writers once (a term whose rows are all written
+        # by prepare has nothing to fill)
+        self._fills = [(term.fill, w) for term, w in zip(terms, self.writers, strict=True) if term.fills]
 
     def arm_block(self, cols: IntArray) -> bool:
         """``cols`` are the arm accelerations ``0..n_act-1`` in order (the usual posture task)."""
@@ -336,5 +368,15 @@ class Layout:
 
     def fill(self, ctx: Any, command: Command) -> None:
         """Every term's rows at this step."""
-        for fill, w in self._fills:  # the terms' bound fill methods, paired with their writers once
+        for fill, w in self._fills:
+            fill(w, ctx, command)
+
+    def step(self, ctx: Any, command: Command) -> None:
+        """:meth:`begin` then :meth:`fill`: the problem of this step."""
+        prob = self.problem
+        _restore(prob.P, self.P_base, prob.q, self.q_base)  # the same shapes: allocated together
+        self._tau_map = None
+        if self.elim.n_dyn:
+            self.elim.dynamics_rows(self.dyn_A, self.dyn_b)
+        for fill, w in self._fills:
             fill(w, ctx, command)

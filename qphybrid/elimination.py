@@ -25,6 +25,8 @@ solution (tested).
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
@@ -88,6 +90,16 @@ def _qdd_rows_reduced(L: Array, K: Array, k0: Array, A: Array, b: Array, lam0: i
         for c in range(nc):
             A[i, lam0 + c] = LK[i, c]
         b[i] -= s[i]
+
+
+@kernel
+def _qdd_rows_from(
+    L: Array, K: Array, k0: Array, A: Array, b: Array, lam0: int, object_only: bool, rhs: Array, sign: float
+) -> None:
+    """``b = sign * rhs``, then :func:`_qdd_rows_reduced` (compiled, one call; ``sign`` is 1 or -1)."""
+    for i in range(b.shape[0]):
+        b[i] = sign * rhs[i]
+    _qdd_rows_reduced(L, K, k0, A, b, lam0, object_only)
 
 
 @kernel
@@ -180,6 +192,77 @@ def _decode(
     return qdd, tau
 
 
+@kernel
+def _decode_step(
+    z: Array,
+    M_a: Array,
+    h_a: Array,
+    J_aT: Array,
+    K: Array,
+    k0: Array,
+    lam0: int,
+    reduced: bool,
+    box: Array,
+    vx: NDArray[np.intp],
+    jl: Array,
+    out: Array,
+    flags: NDArray[np.int8],
+    s0: int,
+    s1: int,
+) -> tuple[int, int, float]:
+    """:func:`_decode` into ``out = [qdd (nv); tau]``, and the flags of the bounds the solution is at (compiled).
+
+    ``qdd`` is ``z[:nv]`` unless ``reduced``.  ``flags = [torque (n_act); joint limits]``: ``-1``
+    where ``tau_i <= box[0, i]`` (it wins), ``+1`` where ``tau_i >= box[1, i]``; ``+1`` where
+    ``qdd[vx_k] >= jl[3, k]``, ``-1`` where ``qdd[vx_k] <= jl[2, k]`` (both: 0); else 0 (the
+    thresholds of :attr:`qphybrid.command.Solution.limit_active` and
+    :meth:`qphybrid.terms.JointLimitBounds.active`).  Returns the number of non-zero flags of each,
+    and the largest of ``z[s0:s1]`` (the slacks; 0 when there are none), the first of equal ones as
+    Python's ``max``.
+    """
+    na, nq = M_a.shape
+    nc = K.shape[1]
+    nv = out.shape[0] - na
+    for i in range(nv):
+        if reduced and i >= na:
+            acc = 0.0
+            for c in range(nc):
+                acc += K[i - na, c] * z[lam0 + c]
+            out[i] = acc + k0[i - na]
+        else:
+            out[i] = z[i]
+    n_tau = 0
+    for i in range(na):
+        acc = 0.0
+        for j in range(nq):
+            acc += M_a[i, j] * z[j]
+        lam_part = 0.0
+        for c in range(nc):
+            lam_part += J_aT[i, c] * z[lam0 + c]
+        t = (acc + h_a[i]) - lam_part
+        out[nv + i] = t
+        f = 0
+        if t <= box[0, i]:
+            f = -1
+        elif t >= box[1, i]:
+            f = 1
+        flags[i] = f
+        n_tau += f != 0
+    n_jl = 0
+    for k in range(vx.shape[0]):
+        x = out[vx[k]]
+        f = (1 if x >= jl[3, k] else 0) - (1 if x <= jl[2, k] else 0)
+        flags[na + k] = f
+        n_jl += f != 0
+    best = 0.0
+    if s1 > s0:
+        best = float(z[s0])
+        for i in range(s0 + 1, s1):
+            if z[i] > best:
+                best = float(z[i])
+    return n_tau, n_jl, best
+
+
 def object_inverse_inertia(assembly: Assembly) -> Array | None:
     """``M_uu^-1`` if the unactuated coordinates are one root body (then ``M_au = 0`` and ``M_uu`` is constant).
 
@@ -255,6 +338,8 @@ class Elimination:
         self.h_a = h[:na]
         self.J_aT = J[:, :na].T
         self.M_u, self.h_u, self.J_u = M[na:], h[na:], J[:, na:]
+        #: the shapes of rows already checked to fit (:meth:`_check_rows`): the same shapes every step
+        self._fits: set[tuple[Any, ...]] = set()
 
     def update(self) -> None:
         """The maps at the context's current state (``K``, ``k0`` for ``"reduced"``)."""
@@ -267,8 +352,35 @@ class Elimination:
         if not self.reduced:
             A[:, : self.nv] = L
             return
-        self._check_rows(L, self.nv, A, b)
+        key = (L.shape, A.shape, b.shape)
+        if key not in self._fits:
+            self._check_rows(L, self.nv, A, b)
+            self._fit(key)
         _qdd_rows_reduced(L, self.K, self.k0, A, b, self.lam.start, object_only)
+
+    def qdd_rows_from(
+        self, L: Array, A: Array, b: Array, rhs: Array, sign: float, *, object_only: bool = False
+    ) -> None:
+        """:meth:`qdd_rows` with ``b = sign * rhs`` written first (``sign``: 1 or -1; ``rhs`` has ``b``'s shape)."""
+        if not self.reduced:
+            if sign < 0:
+                np.negative(rhs, out=b)
+            else:
+                b[:] = rhs
+            A[:, : self.nv] = L
+            return
+        key = (L.shape, A.shape, b.shape, rhs.shape, rhs.dtype)
+        if key not in self._fits:
+            if rhs.shape != b.shape or rhs.dtype != np.float64:  # as NumPy assigns it (broadcast, cast)
+                if sign < 0:
+                    np.negative(rhs, out=b)
+                else:
+                    b[:] = rhs
+                self.qdd_rows(L, A, b, object_only=object_only)
+                return
+            self._check_rows(L, self.nv, A, b)
+            self._fit(key)
+        _qdd_rows_from(L, self.K, self.k0, A, b, self.lam.start, object_only, rhs, sign)
 
     def _check_rows(self, L: Array | None, width: int, A: Array, b: Array) -> None:
         """The kernels do not check their bounds: a term's rows must fit (as NumPy's products would insist)."""
@@ -276,6 +388,12 @@ class Elimination:
         if (L is not None and L.shape[1] != width) or A.shape[0] != k or A.shape[1] < self.nz or b.shape != (k,):
             shape = None if L is None else L.shape
             raise ShapeError(f"rows L {shape} do not fit A {A.shape}, b {b.shape} (L needs {width} columns)")
+
+    def _fit(self, key: tuple[Any, ...]) -> None:
+        """Remember shapes that passed the checks (a step's rows have the same shapes as the last step's)."""
+        if len(self._fits) > 256:
+            self._fits.clear()
+        self._fits.add(key)
 
     def qdd_columns(self, cols: NDArray[np.intp]) -> NDArray[np.intp] | None:
         """The columns of ``z`` that hold ``qdd[cols]`` one to one, or ``None`` when they are not all there."""
@@ -308,9 +426,12 @@ class Elimination:
             np.add(lo, 0.0, out=hl)
             np.add(hi, 0.0, out=h)
             return
-        self._check_rows(None, self.na, A, h)
-        if A.shape[0] != self.na or lo.shape != hl.shape or hi.shape != hl.shape or h.shape != hl.shape:
-            raise ShapeError(f"the identity rows on tau need {self.na} rows and sides, A has {A.shape[0]}")
+        key = (A.shape, lo.shape, hi.shape, hl.shape, h.shape)
+        if key not in self._fits:
+            self._check_rows(None, self.na, A, h)
+            if A.shape[0] != self.na or lo.shape != hl.shape or hi.shape != hl.shape or h.shape != hl.shape:
+                raise ShapeError(f"the identity rows on tau need {self.na} rows and sides, A has {A.shape[0]}")
+            self._fit(key)
         _tau_box_rows(self.M_a, self.J_aT, self.h_a, A, self.lam.start, lo, hi, hl, h)
 
     def tau_map(self) -> tuple[Array, Array]:
