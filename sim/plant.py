@@ -732,15 +732,19 @@ class Plant:
         scenario's recording and the user read them every step)."""
         rec = self._force_records
         if rec is None:
+            lam = self._lam.copy()
+            lam.setflags(write=False)  # its slices, the full wrenches, are read-only views
+            size = self._wrench_size
             wrenches: dict[str, FloatArray] = {}
             for g in self._grasps:
-                w = np.zeros(self._wrench_size)
-                lam = self._lam[g.rows]
-                w[: lam.size] = lam  # a point grasp: its force only
-                w.setflags(write=False)
+                w = lam[g.rows]
+                if w.size != size:  # a point grasp: its force, then zeros
+                    w = np.concatenate((w, np.zeros(size - w.size)))
+                    w.setflags(write=False)
                 wrenches[g.arm] = w
-            forces = {s.name: float(self._lam[s.row]) for s in self._rigid}
-            forces.update({e.name: float(self._elastic_f[k]) for k, e in enumerate(self._elastic)})
+            forces = {s.name: float(lam[s.row]) for s in self._rigid}
+            if self._elastic:
+                forces.update({e.name: float(self._elastic_f[k]) for k, e in enumerate(self._elastic)})
             rec = self._force_records = (wrenches, forces)
         return rec
 
