@@ -224,6 +224,8 @@ class HybridController:
         try:
             q, v = state.q, state.v  # checked by HybridQP.evaluate
         except AttributeError:
+            if hasattr(forces, "last_surface_forces") and hasattr(forces, "last_grasp_wrenches"):
+                raise  # raised inside one of them: not a missing attribute
             raise ParameterError(
                 f"state must have q and v (a Measurement or the plant's PlantState), got {type(state).__name__}"
             ) from None
@@ -241,12 +243,15 @@ class HybridController:
             raise ParameterError("the forces are given twice: in the Measurement and as forces=")
         if isinstance(forces, Forces):
             return forces
-        if hasattr(forces, "last_surface_forces") and hasattr(forces, "last_grasp_wrenches"):
+        try:  # the plant: each property read once (hasattr would read it too)
             return Forces.from_plant(forces)
-        raise ParameterError(
-            f"forces must be a Forces or an object with last_surface_forces and last_grasp_wrenches (the plant), "
-            f"got {type(forces).__name__}"
-        )
+        except AttributeError:
+            if hasattr(forces, "last_surface_forces") and hasattr(forces, "last_grasp_wrenches"):
+                raise  # raised inside one of them: not a missing attribute
+            raise ParameterError(
+                "forces must be a Forces or an object with last_surface_forces and last_grasp_wrenches (the plant), "
+                f"got {type(forces).__name__}"
+            ) from None
 
     # ------------------------------------------------------------------ the step
     def torques(self, t: float, state: Any, forces: Forces | Any | None = None) -> Vector:

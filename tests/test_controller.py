@@ -598,6 +598,10 @@ def test_realization_and_input_errors():
         ctrl.torques(0.5, Measurement(0.0, q, v, {"contact0": 1.0}))
     with pytest.raises(ParameterError, match=r"forces are given twice"):
         ctrl.torques(0.0, Measurement(0.0, q, v, {"contact0": 1.0}), forces=Forces({"contact0": 1.0}))
+    with pytest.raises(
+        ParameterError, match=r"forces must be a Forces or an object with last_surface_forces.*got dict"
+    ):
+        ctrl.torques(0.0, Measurement(0.0, q, v), forces={"contact0": 1.0})
     with pytest.raises(ShapeError, match=r"q must have shape \(2,\)"):
         ctrl.torques(0.0, Measurement(0.0, np.zeros(3), v, {"contact0": 1.0}))
     with pytest.raises(NonFiniteError, match=r"t must be finite, got nan"):
