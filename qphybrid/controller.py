@@ -224,8 +224,6 @@ class HybridController:
         try:
             q, v = state.q, state.v  # checked by HybridQP.evaluate
         except AttributeError:
-            if hasattr(forces, "last_surface_forces") and hasattr(forces, "last_grasp_wrenches"):
-                raise  # raised inside one of them: not a missing attribute
             raise ParameterError(
                 f"state must have q and v (a Measurement or the plant's PlantState), got {type(state).__name__}"
             ) from None
