@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from inspect import getattr_static
 from time import perf_counter
 from typing import Any, Literal
 
@@ -244,7 +245,8 @@ class HybridController:
         try:  # the plant: each property read once (hasattr would read it too)
             return Forces.from_plant(forces)
         except AttributeError:
-            if hasattr(forces, "last_surface_forces") and hasattr(forces, "last_grasp_wrenches"):
+            names = ("last_surface_forces", "last_grasp_wrenches")
+            if all(getattr_static(forces, n, _MISSING) is not _MISSING for n in names):
                 raise  # raised inside one of them: not a missing attribute
             raise ParameterError(
                 "forces must be a Forces or an object with last_surface_forces and last_grasp_wrenches (the plant), "
@@ -376,6 +378,7 @@ class HybridController:
 
 
 _new_record = tuple.__new__
+_MISSING = object()
 _new = object.__new__
 #: joint types whose configuration is one coordinate per velocity, ``q_ref - q`` being ``pin.difference``
 _FLAT_JOINTS = frozenset(

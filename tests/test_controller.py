@@ -602,6 +602,16 @@ def test_realization_and_input_errors():
         ParameterError, match=r"forces must be a Forces or an object with last_surface_forces.*got dict"
     ):
         ctrl.torques(0.0, Measurement(0.0, q, v), forces={"contact0": 1.0})
+
+    class Broken:  # a force source whose property fails: its own error, not "no such attribute"
+        last_grasp_wrenches = None
+
+        @property
+        def last_surface_forces(self):
+            return self.missing
+
+    with pytest.raises(AttributeError, match="missing"):
+        ctrl.torques(0.0, Measurement(0.0, q, v), forces=Broken())
     with pytest.raises(ShapeError, match=r"q must have shape \(2,\)"):
         ctrl.torques(0.0, Measurement(0.0, np.zeros(3), v, {"contact0": 1.0}))
     with pytest.raises(NonFiniteError, match=r"t must be finite, got nan"):
