@@ -221,27 +221,33 @@ def controller_report(names: list[str] | None = None) -> tuple[list[str], dict[s
 
 
 class ClosedLoop(NamedTuple):
-    """Per step [us]: the closed loop, the controller and the plant alone on the same trajectory; the ratio."""
+    """Per step [us]: the closed loop, the controller and the plant alone on the same trajectory, the ratio;
+    ``alternating``: the two parts run in turn on the recorded states, without feedback (their interference)."""
 
     loop: float
     controller: float
     plant: float
     ratio: float
     real_time_factor: float
+    alternating: float
 
 
 def closed_loop_timing(make: Callable[[], tuple[Any, Any, int]] = _cooperative, runs: int = 3) -> ClosedLoop:
     """The closed loop (controller + plant + the scenario's recording) against its parts on the same states.
 
     ``runs`` rounds, each timing the loop, then the controller and the plant alone over the loop's
-    trajectory (fresh objects each time); each figure is its best round, so that the machine's noise
-    slows the three alike.
+    trajectory, then the two in turn on that trajectory (step ``k``'s recorded state to the
+    controller, its recorded torque to the plant: no feedback, no recording); fresh objects each
+    time.  Each figure is its best round, so that the machine's noise slows the four alike.  The
+    alternating figure over the sum of the parts is what running two workloads in turn costs on
+    this machine (their code and data evict each other from the caches); the loop over it is what
+    the loop itself adds.
     """
     from sim.runlog import closed_loop
 
     ctrl, plant, steps = make()
     _, _, trajectory = _record(ctrl, plant, steps, steps)  # also loads every kernel the step calls
-    loops, ctrls, plants = [], [], []
+    loops, ctrls, plants, turns = [], [], [], []
     for _ in range(runs):
         ctrl, plant, _ = make()
         table: list[float] = []
@@ -259,8 +265,14 @@ def closed_loop_timing(make: Callable[[], tuple[Any, Any, int]] = _cooperative, 
         for s in trajectory:
             plant.step(s.tau)
         plants.append(time.perf_counter() - t0)
-    loop_us, ctrl_us, plant_us = (min(x) / steps * 1e6 for x in (loops, ctrls, plants))
-    return ClosedLoop(loop_us, ctrl_us, plant_us, loop_us / (ctrl_us + plant_us), DT * 1e6 / loop_us)
+        ctrl, plant, _ = make()
+        t0 = time.perf_counter()
+        for s in trajectory:
+            ctrl.torques(s.t, s.measurement)
+            plant.step(s.tau)
+        turns.append(time.perf_counter() - t0)
+    loop_us, ctrl_us, plant_us, turn_us = (min(x) / steps * 1e6 for x in (loops, ctrls, plants, turns))
+    return ClosedLoop(loop_us, ctrl_us, plant_us, loop_us / (ctrl_us + plant_us), DT * 1e6 / loop_us, turn_us)
 
 
 def closed_loop_report() -> tuple[list[str], ClosedLoop]:
@@ -271,6 +283,9 @@ def closed_loop_report() -> tuple[list[str], ClosedLoop]:
         f"  loop {r.loop:8.1f} us   controller alone {r.controller:8.1f} us   plant alone {r.plant:8.1f} us",
         f"  ratio {r.ratio:.2f} (target <= {CLOSED_LOOP_TARGET:g});  real-time factor {r.real_time_factor:.2f} "
         "at dt = 1 ms",
+        f"  the two parts in turn without feedback {r.alternating:8.1f} us: "
+        f"{r.alternating / (r.controller + r.plant):.2f} x the parts (their interference); "
+        f"the loop is {r.loop / r.alternating:.2f} x that",
     ]
     return lines, r
 

@@ -55,3 +55,30 @@ def test_reproduce_is_wired_into_the_cli(capsys, tmp_path):
     blocker.write_text("not a directory")
     assert main(["reproduce", "part1", "--out", str(blocker / "sub"), "--no-progress"]) == 2
     assert "cannot write to --out" in capsys.readouterr().err
+
+
+def test_closed_loop_timing_reports_the_loop_its_parts_and_their_interference():
+    """The closed-loop benchmark on a small scene (Part I PD): each figure is a time per step, the ratio and the
+    real-time factor follow from them, and the loop and the alternating run both apply every step (no timing
+    asserted: speed is a benchmark's, not a unit test's)."""
+    from sim.bench_steps import SCENARIOS, closed_loop_timing
+
+    make = SCENARIOS["part1 PD"]
+    calls: list[int] = []
+
+    def counted():
+        ctrl, plant, _ = make()
+        step = ctrl.step
+
+        def count(*args, **kwargs):
+            calls.append(1)
+            return step(*args, **kwargs)
+
+        ctrl.step = count
+        return ctrl, plant, 50
+
+    r = closed_loop_timing(counted, runs=1)
+    assert len(calls) == 4 * 50  # recording, loop, controller alone, alternating
+    assert min(r.loop, r.controller, r.plant, r.alternating) > 0.0
+    assert r.ratio == pytest.approx(r.loop / (r.controller + r.plant))
+    assert r.real_time_factor == pytest.approx(1e3 / r.loop)
