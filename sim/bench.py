@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import functools
 import timeit
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any, Literal
 
 import daqp
@@ -52,13 +52,20 @@ def best_pair(
     a: Callable[[], object], b: Callable[[], object], number: int = 500, repeat: int = 9
 ) -> tuple[float, float]:
     """Best per-call wall times of ``a`` and ``b`` [us], repeats interleaved (noise then slows both alike)."""
-    a()
-    b()
-    ta, tb = [], []
+    ta, tb = best_interleaved([(a, number), (b, number)], repeat)
+    return ta, tb
+
+
+def best_interleaved(calls: Sequence[tuple[Callable[[], object], int]], repeat: int = 5) -> list[float]:
+    """Best per-call wall time [us] of each ``(fn, number)``: ``repeat`` rounds, each timing every ``fn``
+    ``number`` times in turn (the machine's noise then slows them alike)."""
+    for fn, _ in calls:
+        fn()
+    times: list[list[float]] = [[] for _ in calls]
     for _ in range(repeat):
-        ta.append(timeit.timeit(a, number=number))
-        tb.append(timeit.timeit(b, number=number))
-    return min(ta) / number * 1e6, min(tb) / number * 1e6
+        for (fn, number), out in zip(calls, times, strict=True):
+            out.append(timeit.timeit(fn, number=number) / number * 1e6)
+    return [min(t) for t in times]
 
 
 # ---------------------------------------------------------------------------------------------- the plant

@@ -4,11 +4,13 @@
   forces (recorded from its closed loop), against the floor ``pin.computeAllTerms`` plus one raw
   ``daqp.solve`` of the same step's QP written in ``[qdd, tau, lam]`` (the controller's command on
   ``elimination="none"``, soft-task residuals substituted back: :func:`sim.bench.design_form`).
-  Both are timed in hot loops (best of several repeats) at each sampled state; the figure is the
-  median over the states.  Scenarios: ``cooperative`` (two 7-DoF arms slide the box on the table,
-  seed Part III), ``wall`` (Part II, every law) and ``part1`` (Part I, every law).
+  The three are timed in hot loops at each sampled state, in interleaved rounds (best round of
+  each: :func:`sim.bench.best_interleaved`); the figure is the median over the states.  Scenarios:
+  ``cooperative`` (two 7-DoF arms slide the box on the table, seed Part III), ``wall`` (Part II,
+  every law) and ``part1`` (Part I, every law).
 - **Closed loop**: the wall time per step of :func:`sim.runlog.closed_loop` (controller, plant and
-  recording) against the controller and the plant timed alone over the same trajectory.
+  recording) against the controller and the plant timed alone over the same trajectory, and
+  against the two run in turn without feedback (what their interference costs).
 - **Scaling**: controller and plant steps for 1, 2, 3, 4 and 6 arms holding one body
   (:func:`sim.scenes.arms_around_object`).
 """
@@ -24,7 +26,7 @@ from typing import Any, NamedTuple, cast
 import numpy as np
 import pinocchio as pin
 
-from sim.bench import best, design_form, raw_daqp
+from sim.bench import best, best_interleaved, design_form, raw_daqp
 
 __all__ = [
     "SCENARIOS",
@@ -169,16 +171,21 @@ def _record(ctrl: Any, plant: Any, steps: int, every: int) -> tuple[list[_Sample
     return samples, (time.perf_counter() - t0) / steps * 1e6, trajectory
 
 
-def _floor(ctrl: Any, sample: _Sample, full: Any) -> tuple[float, float]:
-    """``(computeAllTerms, raw daqp)`` [us] of the controller's last command at ``sample`` (same state)."""
+def _timed(ctrl: Any, sample: _Sample, full: Any) -> tuple[float, float, float]:
+    """``(controller step, computeAllTerms, raw daqp)`` [us] at ``sample``, the floor's QP that of the
+    controller's command there (same state); the three timed in interleaved rounds."""
     m = sample.measurement
+    step = functools.partial(ctrl.torques, sample.t, m)  # idempotent at one t
+    step()
     q, v = np.asarray(m.q), np.asarray(m.v)
     full.solve(q, v, ctrl.last_command)
     data = ctrl.assembly.create_data()
     model = ctrl.assembly.model
-    cat = best(lambda: pin.computeAllTerms(model, data, q, v), number=500, repeat=5)
-    raw = best(raw_daqp(design_form(full)), number=300, repeat=5)
-    return cat, raw
+    c, cat, raw = best_interleaved(
+        [(step, 100), (lambda: pin.computeAllTerms(model, data, q, v), 500), (raw_daqp(design_form(full)), 300)],
+        repeat=5,
+    )
+    return c, cat, raw
 
 
 def step_timing(name: str, make: Callable[[], tuple[Any, Any, int]], every: int = 100) -> StepTiming:
@@ -189,8 +196,7 @@ def step_timing(name: str, make: Callable[[], tuple[Any, Any, int]], every: int 
     full = ctrl.qp.variant(elimination="none", solver="daqp")
     rows = []
     for s in samples:
-        c = best(functools.partial(ctrl.torques, s.t, s.measurement), number=100, repeat=5)  # idempotent at one t
-        cat, raw = _floor(ctrl, s, full)
+        c, cat, raw = _timed(ctrl, s, full)
         rows.append((c, cat + raw, cat, raw))
     med = [statistics.median(col) for col in zip(*rows, strict=True)]
     return StepTiming(name, med[0], med[1], med[2], med[3], med[0] / med[1], len(rows))
