@@ -169,7 +169,7 @@ def _decode(
 
     ``qdd = Q_z z + q_0``, ``tau = T_z z + t_0`` of ``docs/qp.md``, "Elimination" (new arrays).
     """
-    na, nq = M_a.shape
+    na = M_a.shape[0]
     nu, nc = K.shape
     qdd = np.empty(na + nu if reduced else 0)
     for i in range(qdd.shape[0]):
@@ -181,6 +181,15 @@ def _decode(
                 acc += K[i - na, c] * z[lam0 + c]
             qdd[i] = acc + k0[i - na]
     tau = np.empty(na)
+    _tau_into(z, M_a, h_a, J_aT, lam0, tau)
+    return qdd, tau
+
+
+@kernel
+def _tau_into(z: Array, M_a: Array, h_a: Array, J_aT: Array, lam0: int, tau: Array) -> None:
+    """``tau = M_a z_qdd + h_a - J_a^T lam`` into ``tau`` (compiled; :func:`_decode` and :func:`_decode_step`)."""
+    na, nq = M_a.shape
+    nc = J_aT.shape[1]
     for i in range(na):
         acc = 0.0
         for j in range(nq):
@@ -189,7 +198,6 @@ def _decode(
         for c in range(nc):
             lam_part += J_aT[i, c] * z[lam0 + c]
         tau[i] = (acc + h_a[i]) - lam_part
-    return qdd, tau
 
 
 @kernel
@@ -220,7 +228,7 @@ def _decode_step(
     and the largest of ``z[s0:s1]`` (the slacks; 0 when there are none), the first of equal ones as
     Python's ``max``.
     """
-    na, nq = M_a.shape
+    na = M_a.shape[0]
     nc = K.shape[1]
     nv = out.shape[0] - na
     for i in range(nv):
@@ -231,16 +239,10 @@ def _decode_step(
             out[i] = acc + k0[i - na]
         else:
             out[i] = z[i]
+    _tau_into(z, M_a, h_a, J_aT, lam0, out[nv:])
     n_tau = 0
     for i in range(na):
-        acc = 0.0
-        for j in range(nq):
-            acc += M_a[i, j] * z[j]
-        lam_part = 0.0
-        for c in range(nc):
-            lam_part += J_aT[i, c] * z[lam0 + c]
-        t = (acc + h_a[i]) - lam_part
-        out[nv + i] = t
+        t = out[nv + i]
         f = 0
         if t <= box[0, i]:
             f = -1
