@@ -254,3 +254,23 @@ def test_a_planes_tangent_task_rows_are_the_generic_surfaces():
         np.testing.assert_allclose(rows[0].J, rows[1].J, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(rows[0].b, rows[1].b, rtol=1e-12, atol=1e-12)
         assert rows[0][2:] == rows[1][2:]
+
+
+def test_sampled_states_keep_takes_the_arrays_as_they_are_and_follows_the_sampled_semantics():
+    """``keep`` is ``accept`` without the copy: the next call at a later t advances from the kept arrays (now
+    read-only), a repeated t from the same anchor, an earlier t raises."""
+    from qphybrid.laws.tasks import SampledStates
+
+    st = SampledStates("law", {"e": np.zeros(2)})
+    dt, base = st.base(0.0)
+    assert dt is None and np.array_equal(base["e"], [0.0, 0.0])
+    first = np.array([1.0, 2.0])
+    st.keep(0.0, {"e": first})
+    assert not first.flags.writeable
+    dt, base = st.base(0.1)
+    assert dt == pytest.approx(0.1) and base["e"] is first
+    st.keep(0.1, {"e": np.array([3.0, 4.0])})
+    dt, base = st.base(0.1)  # the same t again: from the call before it
+    assert dt == pytest.approx(0.1) and base["e"] is first
+    with pytest.raises(ParameterError, match=r"called at t=0.05 after t=0.1"):
+        st.base(0.05)

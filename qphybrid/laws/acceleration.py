@@ -405,24 +405,18 @@ class CooperativeAccelerationLaw(Law):
         if not bound:
             return self._update(t, m)
         tr = fu.trajectory
-        cur = st._current  # SampledStates.base, inline: idempotent at the same t, earlier t raises
-        if cur is not None and t != cur[0]:
-            if t < cur[0]:
-                return self._update(t, m)
-            st._anchor = cur
-        anchor = st._anchor
-        dt, e_prev = (0.0, st._initial["e_F"]) if anchor is None else (t - anchor[0], anchor[1]["e_F"])
+        dt, kept_states = st.base(t)  # idempotent at the same t; an earlier t raises
+        e_prev = kept_states["e_F"]
         W = m.internal_metric
         r = m.grasp_offsets
         Q, QWp = (m.grasp_matrix, m.generalized_inverse(W)) if W is not None else (_NO_MATRIX, _NO_MATRIX)
         buf, kept = np.empty(fu.size), np.empty(self.l)
         if tr.t0 is not fu.t0 or tr.hold is not fu.hold or not _cooperative_step(
-            t, dt, lam, tr.coefficients, fu.ints, fu.consts, self.targets.gains, bound[0], bound[1], bound[2],
+            t, dt or 0.0, lam, tr.coefficients, fu.ints, fu.consts, self.targets.gains, bound[0], bound[1], bound[2],
             r, Q, QWp, w0, w1, e_prev, buf, kept,
         ):  # fmt: skip
             return self._update(t, m)
-        kept.flags.writeable = False
-        st._current = (t, {"e_F": kept})
+        st.keep(t, {"e_F": kept})
         v = fu.views
         xdd, e_t, e_F, F_star = buf[v[3]], buf[v[1]], buf[v[5]], buf[v[7]]
         rec = _new(

@@ -498,6 +498,12 @@ class SampledStates:
             kept[k] = a
         self._current = (t, kept)
 
+    def keep(self, t: float, states: dict[str, Vector]) -> None:
+        """As :meth:`accept` for fresh float64 arrays that nothing else holds: kept as they are, made read-only."""
+        for a in states.values():
+            a.flags.writeable = False
+        self._current = (t, states)
+
     def current(self) -> dict[str, Vector]:
         """The values after the last call (the initial values before the first); copies."""
         src = self._initial if self._current is None else self._current[1]
