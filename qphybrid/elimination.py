@@ -170,19 +170,55 @@ def _decode(
     ``qdd = Q_z z + q_0``, ``tau = T_z z + t_0`` of ``docs/qp.md``, "Elimination" (new arrays).
     """
     na = M_a.shape[0]
-    nu, nc = K.shape
-    qdd = np.empty(na + nu if reduced else 0)
-    for i in range(qdd.shape[0]):
-        if i < na:
-            qdd[i] = z[i]
-        else:
-            acc = 0.0
-            for c in range(nc):
-                acc += K[i - na, c] * z[lam0 + c]
-            qdd[i] = acc + k0[i - na]
+    qdd = np.empty(na + K.shape[0] if reduced else 0)
+    if reduced:
+        _reduced_qdd_into(z, K, k0, lam0, qdd)
     tau = np.empty(na)
     _tau_into(z, M_a, h_a, J_aT, lam0, tau)
     return qdd, tau
+
+
+@kernel
+def _reduced_qdd_into(z: Array, K: Array, k0: Array, lam0: int, qdd: Array) -> None:
+    """``qdd = [z_arms; K lam + k0]`` into ``qdd`` (compiled; :func:`_decode` and :func:`_decode_step`)."""
+    nu, nc = K.shape
+    na = qdd.shape[0] - nu
+    for i in range(na):
+        qdd[i] = z[i]
+    for i in range(nu):
+        acc = 0.0
+        for c in range(nc):
+            acc += K[i, c] * z[lam0 + c]
+        qdd[na + i] = acc + k0[i]
+
+
+@kernel
+def _box_flags(x: Array, lo_t: Array, hi_t: Array, out: NDArray[np.int8]) -> int:
+    """``-1`` where ``x_i <= lo_t_i`` (it wins), ``+1`` where ``x_i >= hi_t_i``, else 0, into ``out``; the number
+    of non-zero flags (compiled: :attr:`qphybrid.command.Solution.limit_active`)."""
+    n = 0
+    for i in range(x.shape[0]):
+        f = 0
+        if x[i] <= lo_t[i]:
+            f = -1
+        elif x[i] >= hi_t[i]:
+            f = 1
+        out[i] = f
+        n += f != 0
+    return n
+
+
+@kernel
+def _bound_flags(a: Array, vx: NDArray[np.intp], lo_t: Array, hi_t: Array, out: NDArray[np.int8]) -> int:
+    """``+1`` where ``a[vx_k] >= hi_t_k``, ``-1`` where ``a[vx_k] <= lo_t_k`` (both: 0), else 0, into ``out``; the
+    number of non-zero flags (compiled: :meth:`qphybrid.terms.JointLimitBounds.active`)."""
+    n = 0
+    for k in range(vx.shape[0]):
+        x = a[vx[k]]
+        f = (1 if x >= hi_t[k] else 0) - (1 if x <= lo_t[k] else 0)
+        out[k] = f
+        n += f != 0
+    return n
 
 
 @kernel
@@ -229,33 +265,15 @@ def _decode_step(
     Python's ``max``.
     """
     na = M_a.shape[0]
-    nc = K.shape[1]
     nv = out.shape[0] - na
-    for i in range(nv):
-        if reduced and i >= na:
-            acc = 0.0
-            for c in range(nc):
-                acc += K[i - na, c] * z[lam0 + c]
-            out[i] = acc + k0[i - na]
-        else:
+    if reduced:
+        _reduced_qdd_into(z, K, k0, lam0, out[:nv])
+    else:
+        for i in range(nv):
             out[i] = z[i]
     _tau_into(z, M_a, h_a, J_aT, lam0, out[nv:])
-    n_tau = 0
-    for i in range(na):
-        t = out[nv + i]
-        f = 0
-        if t <= box[0, i]:
-            f = -1
-        elif t >= box[1, i]:
-            f = 1
-        flags[i] = f
-        n_tau += f != 0
-    n_jl = 0
-    for k in range(vx.shape[0]):
-        x = out[vx[k]]
-        f = (1 if x >= jl[3, k] else 0) - (1 if x <= jl[2, k] else 0)
-        flags[na + k] = f
-        n_jl += f != 0
+    n_tau = _box_flags(out[nv:], box[0], box[1], flags[:na])
+    n_jl = _bound_flags(out[:nv], vx, jl[2], jl[3], flags[na:])
     best = 0.0
     if s1 > s0:
         best = float(z[s0])

@@ -58,7 +58,7 @@ from qphybrid.command import (
     Weights,
 )
 from qphybrid.context import StepContext
-from qphybrid.elimination import ELIMINATIONS, Elimination, _decode_step
+from qphybrid.elimination import ELIMINATIONS, Elimination, _box_flags, _decode_step
 from qphybrid.load_sharing import LoadSharing, grasp_layout, torque_scale, wrench_weight
 from qphybrid.problem import INF
 from qphybrid.scaling import ColumnScaling
@@ -381,15 +381,14 @@ class HybridQP:
         return lay
 
     # ------------------------------------------------------------------ the step
-    def evaluate(self, q: ArrayLike, v: ArrayLike, t: float = 0.0, **forces: Any) -> StepContext:
-        """Check the state and compute the step's :class:`~qphybrid.context.StepContext` (``forces``: measured)."""
-        qa, va = _states(q, v, self.nq_config, self.nv)
-        ctx = self.context.update(qa, va, t, residual=self.kp > 0, **forces)
-        self.elim.update()
-        return ctx
+    def evaluate(
+        self, q: ArrayLike, v: ArrayLike, t: float = 0.0, *, surface_forces: Any = None, grasp_wrenches: Any = None
+    ) -> StepContext:
+        """Check the state and compute the step's :class:`~qphybrid.context.StepContext` (with the measured forces)."""
+        return self._evaluate(q, v, t, surface_forces, grasp_wrenches)
 
     def _evaluate(self, q: ArrayLike, v: ArrayLike, t: float, surface_forces: Any, grasp_wrenches: Any) -> StepContext:
-        """:meth:`evaluate` with the measured forces as arguments (the controller's path)."""
+        """:meth:`evaluate` with the measured forces as positional arguments (the controller's path)."""
         qa, va = _states(q, v, self.nq_config, self.nv)
         ctx = self.context.update(
             qa, va, t, surface_forces=surface_forces, grasp_wrenches=grasp_wrenches, residual=self.kp > 0
@@ -521,11 +520,6 @@ def _torque_limit_active(tau: Array, lo_t: Array, hi_t: Array) -> NDArray[np.int
 
     ``lo_t``, ``hi_t``: the torque box moved inwards by ``active_tol (1 + |bound|)``.
     """
-    n = tau.shape[0]
-    out = np.zeros(n, dtype=np.int8)
-    for i in range(n):
-        if tau[i] <= lo_t[i]:
-            out[i] = -1
-        elif tau[i] >= hi_t[i]:
-            out[i] = 1
+    out = np.empty(tau.shape[0], dtype=np.int8)
+    _box_flags(tau, lo_t, hi_t, out)
     return out

@@ -71,6 +71,7 @@ from formulations._checks import finite, positive
 from formulations.errors import ParameterError, ShapeError
 from formulations.jit import kernel
 from formulations.limits import JointLimits
+from qphybrid.elimination import _bound_flags
 from qphybrid.terms.base import Shape, Term
 
 if TYPE_CHECKING:
@@ -173,11 +174,8 @@ def _bounds_sides(
 @kernel
 def _active(a: Array, vx: NDArray[np.intp], lo_t: Array, hi_t: Array) -> NDArray[np.int8]:
     """``+1`` where ``a[vx_k] >= hi_t_k``, ``-1`` where ``a[vx_k] <= lo_t_k`` (both: 0), else 0 (compiled)."""
-    n = vx.shape[0]
-    out = np.zeros(n, dtype=np.int8)
-    for k in range(n):
-        x = a[vx[k]]
-        out[k] = (1 if x >= hi_t[k] else 0) - (1 if x <= lo_t[k] else 0)
+    out = np.empty(vx.shape[0], dtype=np.int8)
+    _bound_flags(a, vx, lo_t, hi_t, out)
     return out
 
 
