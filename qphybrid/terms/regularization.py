@@ -29,7 +29,7 @@ from qphybrid.terms.motion import MotionTask, arm_columns
 from qphybrid.terms.torques import TorqueCost
 
 if TYPE_CHECKING:
-    from qphybrid.assembler import Writer
+    from qphybrid.assembler import Layout, Writer
     from qphybrid.command import Command
     from qphybrid.context import StepContext
     from qphybrid.qp import HybridQP
@@ -150,26 +150,36 @@ class Regularization(Term):
             if qp.weights.regularization > 0 and not (torque_term or joints_covered):
                 return  # the null space of J_c, at each step
             lam_fixed = bool(lam) and qp.weights.augmented > 0
-            definite = (
-                qp.elim.reduced
-                and joints_covered
-                and (qp.n_g == 0 or qp.W is not None)
-                and (qp.n_surf == 0 or lam_fixed)
-            )
-            self._fixed = qp.weights.augmented > 0 and lay.A.shape[0] > 0 and not definite
+            self._fixed = self._needs_augmented(lay, joints_covered, False, lam_fixed)
             return
         if not diag or soft or lam_soft:
             return
-        lam_fixed = bool(lam) and qp.weights.augmented > 0
-        definite = qp.elim.reduced and (qp.n_g == 0 or qp.W is not None) and (qp.n_surf == 0 or lam_fixed)
         self._diag = diag
-        self._augment = qp.weights.augmented > 0 and lay.A.shape[0] > 0 and not definite
+        self._augment = self._needs_augmented(lay, True, False, bool(lam) and qp.weights.augmented > 0)
+
+    def _needs_augmented(self, lay: Layout, joints_covered: bool, zero_weight: bool, lam_fixed: bool) -> bool:
+        """Whether the augmented-Lagrangian term is added: ``P`` would not be definite without it (module
+        docstring), and the layout has equalities."""
+        qp = self.qp
+        definite = (
+            qp.elim.reduced
+            and joints_covered
+            and not zero_weight
+            and (qp.n_g == 0 or qp.W is not None)
+            and (qp.n_surf == 0 or lam_fixed)
+        )
+        return qp.weights.augmented > 0 and lay.A.shape[0] > 0 and not definite
+
+    def _augmented(self, w: Writer) -> None:
+        """The augmented-Lagrangian term ``rho |A z - b|^2`` on the objective."""
+        lay = w.layout
+        _augmented_cost(w.P, w.q, lay.A, lay.b, 2.0 * self.qp.weights.augmented)
 
     def fill(self, w: Writer, ctx: StepContext, command: Command) -> None:
         fixed = self._fixed
         if fixed is not None:  # no motion task: decided by the layout
             if fixed:
-                _augmented_cost(w.P, w.q, w.layout.A, w.layout.b, 2.0 * self.qp.weights.augmented)
+                self._augmented(w)
             return
         diag = self._diag
         if diag is not None:  # the usual posture task: a positive scalar weight on every arm joint
@@ -180,7 +190,7 @@ class Regularization(Term):
                 wt = task.weight
                 if r.columns is actuated and type(wt) is float and wt > 0:
                     if self._augment:
-                        _augmented_cost(w.P, w.q, w.layout.A, w.layout.b, 2.0 * self.qp.weights.augmented)
+                        self._augmented(w)
                     return
         qp = self.qp
         weights = qp.weights
@@ -222,17 +232,8 @@ class Regularization(Term):
             if qp.arm_surface.size and command.lam is None:
                 idx = qp.elim.lam.start + qp.surface_rows[qp.arm_surface]
                 w.P[idx, idx] += 2.0 * eps
-        rho = weights.augmented
-        lay = w.layout
-        definite = (
-            qp.elim.reduced
-            and joints_covered
-            and not zero_weight
-            and (qp.n_g == 0 or qp.W is not None)
-            and (qp.n_surf == 0 or lam_fixed)
-        )
-        if rho > 0 and lay.A.shape[0] and not definite:
-            _augmented_cost(w.P, w.q, lay.A, lay.b, 2.0 * rho)
+        if self._needs_augmented(w.layout, joints_covered, zero_weight, lam_fixed):
+            self._augmented(w)
 
     def _null_space(self, P: Array, J: Array, dense: list[Array], eps: float) -> None:
         """``2 eps N_i N_i^T`` on each arm's free joints (``covered`` joints are left out)."""
