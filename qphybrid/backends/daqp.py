@@ -53,6 +53,18 @@ class _Slot:
                 slice(0, ms) if ms else None,
             )
 
+    def update(self, problem: Problem, A: Array, bu: Array, bl: Array) -> int:
+        """DAQP's update to ``problem`` over the buffers ``A, bu, bl``; its exit flag.
+
+        An unchanged Hessian (compared bitwise: cheaper than ``np.array_equal``, and as exact) is
+        left out, so that DAQP keeps its factorization: the per-step cost then drops by a third.
+        """
+        P_now = problem.P.tobytes()
+        if P_now == self.P:
+            return int(self.model.update(f=problem.q, A=A, bupper=bu, blower=bl))
+        self.P = P_now
+        return int(self.model.update(H=problem.P, f=problem.q, A=A, bupper=bu, blower=bl))
+
 
 _new_raw = tuple.__new__  # a NamedTuple's __new__ is a Python function; the fields are in order
 
@@ -121,12 +133,7 @@ class DaqpSolver(QPSolver):
             self._last = id(problem)
             model = slot.model
             Ac, bu, bl = slot.buffers  # type: ignore[misc]
-            P_now = problem.P.tobytes()  # bitwise: cheaper than np.array_equal, and as exact
-            if P_now == slot.P:  # an unchanged Hessian keeps DAQP's factorization
-                flag = model.update(f=problem.q, A=Ac, bupper=bu, blower=bl)
-            else:
-                flag = model.update(H=problem.P, f=problem.q, A=Ac, bupper=bu, blower=bl)
-                slot.P = P_now
+            flag = slot.update(problem, Ac, bu, bl)
             if flag < 0:
                 self._reset()
                 return _Raw(None, None, None, None, False, f"update exitflag {flag}", None)
@@ -187,13 +194,7 @@ class DaqpSolver(QPSolver):
             slot = _Slot(problem if st is not None else None, model, problem.P.tobytes(), sense, key)
             self._slots[slot_key] = slot
         else:
-            # an unchanged Hessian keeps DAQP's factorization: the per-step cost then drops by a third
-            P_now = problem.P.tobytes()  # bitwise: cheaper than np.array_equal, and as exact
-            if P_now == slot.P:
-                flag = slot.model.update(f=problem.q, A=Ac, bupper=bu, blower=bl)
-            else:
-                flag = slot.model.update(H=problem.P, f=problem.q, A=Ac, bupper=bu, blower=bl)
-                slot.P = P_now
+            flag = slot.update(problem, Ac, bu, bl)
             if flag < 0:
                 self._reset()
                 return _Raw(None, None, None, None, False, f"update exitflag {flag}", None)
