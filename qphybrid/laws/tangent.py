@@ -188,7 +188,7 @@ class SurfaceTangentTask(AccelerationTask):
         if hit is None or hit[0] is not surface:
             hit = ctx.constants[key] = _task_constants(ctx, fid, surface, layout)
         T, drift = hit[1], hit[2]
-        if T is None:  # not a plane: J_t and its drift at the point
+        if T is None or drift is None:  # not a plane: J_t and its drift at the point
             _, _, sp = ctx.surface_point(fid, surface)
             Tj, drift = sp.tangent_jacobian, sp.tangent_drift
             assert Tj is not None and drift is not None  # has_tangent checked
@@ -211,13 +211,13 @@ _new = tuple.__new__  # a NamedTuple from its fields in order
 
 def _task_constants(
     ctx: TaskContext, fid: int, surface: Surface, layout: TaskLayout
-) -> tuple[Surface, Matrix | None, Vector, bool]:
-    """``(surface, T, tangent drift, object only)`` of a :class:`SurfaceTangentTask` (``T`` None: not a plane,
-    whose ``T`` and drift come from the surface point)."""
+) -> tuple[Surface, Matrix | None, Vector | None, bool]:
+    """``(surface, T, tangent drift, object only)`` of a :class:`SurfaceTangentTask` (``T`` and the drift None:
+    not a plane, whose ``T`` and drift come from the surface point)."""
     parent = ctx.model.frames[fid].parentJoint
     object_only = bool(ctx.object_root and parent == ctx.assembly.object_joint)
     if type(surface) is not Plane:
-        return surface, None, np.zeros(2), object_only
+        return surface, None, None, object_only
     T = _tangent_rows(layout, surface.tangent_jacobian(np.zeros(3)))
     T.flags.writeable = False
     return surface, T, np.zeros(2), object_only
