@@ -26,6 +26,7 @@ from formulations.surfaces import Plane, Sphere
 from qphybrid.context import StepContext
 from qphybrid.laws.tangent import SURFACE_TASKS, SurfaceTangentTask, _tangent_task_rows
 from sim.scenes import three_arms_object, two_arms_box, two_arms_box_on_table
+from tests.scenes import planar_pair_assembly
 
 RNG = np.random.default_rng(11)
 WORLD = pin.Convention.WORLD
@@ -137,18 +138,6 @@ def _rot(axis, angle):
     return pin.utils.rotate(axis, angle)
 
 
-def _planar_pair(kind):
-    arms = [
-        Arm(planar_two_link(), "left", pin.SE3(np.eye(3), np.array([-1.0, 0.0, 0.0]))),
-        Arm(planar_two_link(), "right", pin.SE3(_rot("z", np.pi), np.array([1.0, 0.0, 0.0]))),
-    ]
-    grasps = [
-        Grasp("left", pin.SE3(np.eye(3), np.array([-0.2, 0.0, 0.0])), kind),
-        Grasp("right", pin.SE3(_rot("z", np.pi), np.array([0.2, 0.0, 0.0])), kind),
-    ]
-    return Assembly(arms, RigidObject.box(1.0, [0.4, 0.2, 0.1], planar=True), grasps)
-
-
 def _mixed_box():
     """Two spatial arms on a box, one weld and one point grasp, the box on a tilted plane and a sphere."""
     arm = spatial_arm(7)
@@ -170,8 +159,8 @@ def _mixed_box():
 ASSEMBLIES = {
     "two arms, box on a table": two_arms_box_on_table,
     "two arms, box": lambda: two_arms_box(),
-    "planar point grasps": lambda: _planar_pair("point"),
-    "planar welds": lambda: _planar_pair("weld"),
+    "planar point grasps": lambda: planar_pair_assembly("point"),
+    "planar welds": lambda: planar_pair_assembly("weld"),
     "weld, point, plane, sphere": _mixed_box,
     "one arm on a sphere": lambda: Assembly(
         [Arm(spatial_arm(6), "arm")], surfaces=[Contact(Sphere([0.4, 0.1, 0.2], 0.5), frame="arm/tool")]
@@ -264,7 +253,13 @@ def test_a_model_with_mimic_joints_keeps_pinocchios_calls():
 
 @pytest.mark.parametrize(
     "make",
-    [two_arms_box_on_table, lambda: _planar_pair("point"), lambda: _planar_pair("weld"), _mixed_box, three_arms_object],
+    [
+        two_arms_box_on_table,
+        lambda: planar_pair_assembly("point"),
+        lambda: planar_pair_assembly("weld"),
+        _mixed_box,
+        three_arms_object,
+    ],
     ids=["box on a table", "planar points", "planar welds", "weld and point", "three arms"],
 )
 def test_compiled_grasp_offsets_match_the_frame_placements(make):

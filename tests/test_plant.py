@@ -36,6 +36,7 @@ from sim.errors import (
 from sim.plant import METHODS, Plant, stable_step
 from tests import closed_forms as cf
 from tests.scenes import (
+    planar_pair_assembly,
     planar_two_link_on_wall,
     three_arms_object,
     two_arms_box,
@@ -65,15 +66,7 @@ def box_scene(g: float = 9.81) -> Assembly:
 
 def planar_pair(kind: str = "point") -> tuple[Assembly, np.ndarray]:
     """Two planar two-link arms (bases at x = -1 and x = +1, the right one turned by pi) holding a planar box."""
-    arms = [
-        Arm(planar_two_link(), "left", pin.SE3(np.eye(3), np.array([-1.0, 0.0, 0.0]))),
-        Arm(planar_two_link(), "right", pin.SE3(_rot("z", np.pi), np.array([1.0, 0.0, 0.0]))),
-    ]
-    grasps = [
-        Grasp("left", pin.SE3(np.eye(3), np.array([-0.2, 0.0, 0.0])), kind),
-        Grasp("right", pin.SE3(_rot("z", np.pi), np.array([0.2, 0.0, 0.0])), kind),
-    ]
-    asm = Assembly(arms, RigidObject.box(1.0, [0.4, 0.2, 0.1], planar=True), grasps)
+    asm = planar_pair_assembly(kind)
     # elbow-down inverse kinematics of each tip to its grasp point (base frames), then close the chain
     q = asm.configuration(
         {"left": wall_q(0.8, 1.2), "right": wall_q(0.8, -1.2)}, object_pose=pin.SE3(np.eye(3), np.array([0, 1.2, 0]))
