@@ -12,8 +12,8 @@ rank-deficient grasps) give the minimum-norm multipliers instead of a crash,
 while the non-redundant ones stay exact to round-off.
 
 A solve has two halves.  :meth:`KKT.evaluate` computes everything at ``(q, v)``
-that does not depend on the torque (the factor of ``M``, ``h``, the elastic
-forces, ``J_c`` and the constraint right-hand side) into an :class:`Evaluation`,
+that does not depend on the torque (``M``, ``h``, the elastic forces, ``J_c`` and
+the constraint right-hand side) into an :class:`Evaluation`,
 a set of preallocated buffers; :meth:`KKT.solve` finishes it for one torque.
 The plant evaluates at the end of every step, where the projection needs the
 same terms, and solves with them at the next step's first RK4 stage.
@@ -40,9 +40,11 @@ While the constraint rows are independent (:meth:`KKT.calibrate` checks the Schu
 complement's spread; ``direct``), the other stages skip all of that and call
 ``pin.forwardDynamics`` on ``J_c`` and the drift without regularization
 (:meth:`KKT.solve_direct`): one C++ call, equal to the regularized solve to
-round-off there.  An answer that misses the constraint rows falls back to the
-regularized solve, and the first stage, whose multipliers the plant reports,
-always takes it.
+round-off there.  The first stage takes it too, from the evaluation kept since the
+previous step's end (its ``M`` and ``h`` put back into ``data``, the only state the
+call reads).  An answer that misses the constraint rows falls back to the
+regularized solve.  The factor of ``M`` is made on first use (:meth:`KKT.factor`), so
+a step of independent rows whose projection only checks calls no LAPACK routine.
 """
 
 from __future__ import annotations
@@ -74,7 +76,8 @@ WORLD = pin.Convention.WORLD
 class Evaluation:
     """The torque-independent terms of the KKT system at one state, in buffers kept between evaluations.
 
-    - ``c``: the Cholesky factor ``L`` of ``M`` (lower);
+    - ``M``: the joint-space inertia (upper triangle, as ``pin.crba`` leaves it); ``c``: its
+      Cholesky factor ``L`` (lower), None until :meth:`KKT.factor` makes it;
     - ``A = [J_c^T | b]`` (column-major): ``J`` (= ``A.T[:nc]``) holds ``J_c``, and
       ``b`` (= ``A.T[nc]``) the right-hand side of a solve;
     - ``C = [[eps I, d], [0, 0]]`` (column-major) with ``d`` (= ``drift``)
@@ -85,7 +88,7 @@ class Evaluation:
     - ``ext = [lam; 1]``, with ``lam`` (= ``ext[:nc]``) the multipliers of the last solve.
     """
 
-    __slots__ = ("A", "C", "J", "b", "c", "drift", "ext", "f", "fe", "h", "lam", "pen", "phi", "rows")
+    __slots__ = ("A", "C", "J", "M", "b", "c", "drift", "ext", "f", "fe", "h", "lam", "pen", "phi", "rows")
 
     def __init__(self, constraints: ConstraintKernel, nv: int) -> None:
         nc = constraints.nc
@@ -97,7 +100,8 @@ class Evaluation:
         self.ext = np.ones(nc + 1)
         self.lam = self.ext[:nc]
         self.rows = constraints.bind(self.J, self.drift)
-        self.c = NONE2
+        self.M = NONE2
+        self.c: FloatArray | None = None
         self.h = NONE
         self.fe: FloatArray | None = None
         self.f = NONE
@@ -145,6 +149,8 @@ class KKT:
         self.epsI = np.zeros((self.nc, self.nc))
         self.direct = False  # set by calibrate
         self._zero_v = np.zeros(self.nv)
+        # what pin.forwardDynamics reads of the state (views: Pinocchio keeps both in place)
+        self._data_M, self._data_nle = data.M, data.nle
         self._evaluations: list[Evaluation] = []
         self._stage = self.new_evaluation()  # scratch of accel (a stage keeps none of it)
 
@@ -156,18 +162,27 @@ class KKT:
         return E
 
     # ------------------------------------------------------------------ linear algebra
-    def factor_M(self, q: FloatArray) -> FloatArray:
-        """Cholesky factor of ``M(q)`` (``pin.crba``), LAPACK ``dpotrf`` in place on the transposed view.
+    def mass(self, q: FloatArray) -> FloatArray:
+        """``M(q)`` (``pin.crba``, a copy; upper triangle).
 
         With constraints or contacts ``crba`` runs in ``Convention.WORLD``, which
         also leaves the world joint Jacobians and placements in ``data`` (what
         ``getFrameJacobian`` reads).
         """
-        M = pin.crba(self.model, self.data, q, WORLD) if self.kin else pin.crba(self.model, self.data, q)
-        c, info = dpotrf(M.T, 1, 0, 1)  # lower, clean=0, overwrite_a
-        if info != 0:
-            raise self.guard.fail("M", None, "M is not positive definite")
-        return np.asarray(c)
+        return pin.crba(self.model, self.data, q, WORLD) if self.kin else pin.crba(self.model, self.data, q)
+
+    def factor(self, E: Evaluation) -> FloatArray:
+        """The Cholesky factor ``L`` of ``E.M`` (lower), LAPACK ``dpotrf``, made once per evaluation.
+
+        In place on ``E.M`` unless the direct solve may still read it (``direct``).
+        """
+        c = E.c
+        if c is None:
+            c, info = dpotrf(E.M.T, 1, 0, 0 if self.direct else 1)  # lower, clean=0, overwrite_a
+            if info != 0:
+                raise self.guard.fail("M", None, "M is not positive definite")
+            E.c = c = np.asarray(c)
+        return c
 
     def schur(self, c: FloatArray, J: FloatArray) -> tuple[FloatArray, FloatArray]:
         """``Y = L^-1 J^T`` (``M = L L^T``) and the Cholesky factor of the Schur complement ``Y^T Y + eps I``."""
@@ -213,26 +228,22 @@ class KKT:
             E.C[: self.nc, : self.nc] = self.epsI
 
     # ------------------------------------------------------------------ the two halves of a solve
-    def evaluate(self, E: Evaluation, q: FloatArray, v: FloatArray, *, factor: bool = True) -> None:
+    def evaluate(self, E: Evaluation, q: FloatArray, v: FloatArray) -> None:
         """The torque-independent terms at ``(q, v)`` into ``E`` (see :class:`Evaluation`): :meth:`evaluate_position`
         then :meth:`evaluate_velocity`, fused (one loop over the constraints).
 
         ``Phi(q)`` goes into ``E.phi`` with Baumgarte ``kp > 0``; the kinematics
         in ``data`` are left at ``(q, v)`` (frame Jacobians, placements,
-        velocities and accelerations at ``qdd = 0`` readable).  ``factor=False`` leaves ``M``
-        unfactored (in ``data.M``, for :meth:`solve_direct`).
+        velocities and accelerations at ``qdd = 0`` readable).  ``M`` is not factored yet
+        (:meth:`factor`).
         """
         model, data, guard = self.model, self.data, self.guard
         if guard.checking:
             guard.check("q", q)
             guard.check("v", v)
         # M, and (with constraints) the world joint Jacobians and placements that getFrameJacobian reads
-        M = pin.crba(model, data, q, WORLD) if self.kin else pin.crba(model, data, q)
-        if factor:
-            c, info = dpotrf(M.T, 1, 0, 1)  # lower, clean=0, overwrite_a
-            if info != 0:
-                raise guard.fail("M", None, "M is not positive definite")
-            E.c = c
+        E.M = pin.crba(model, data, q, WORLD) if self.kin else pin.crba(model, data, q)
+        E.c = None
         E.h = pin.nonLinearEffects(model, data, q, v)
         if not self.kin:
             return
@@ -261,12 +272,13 @@ class KKT:
         return not self.unilateral.released.size and self.constraints.residual_within(tol)
 
     def evaluate_position(self, E: Evaluation, q: FloatArray, *, with_phi: bool = False) -> None:
-        """The position-dependent terms at ``q`` into ``E``: the factor of ``M`` and ``J_c`` (and ``Phi`` with
+        """The position-dependent terms at ``q`` into ``E``: ``M`` and ``J_c`` (and ``Phi`` with
         ``with_phi``).  :meth:`evaluate_velocity` completes them (what the projection needs in between)."""
         guard = self.guard
         if guard.checking:
             guard.check("q", q)
-        E.c = self.factor_M(q)  # with constraints: also the world joint Jacobians and placements
+        E.M = self.mass(q)  # with constraints: also the world joint Jacobians and placements
+        E.c = None
         if self.nc:
             E.rows.fill_J()
             if with_phi:
@@ -303,7 +315,20 @@ class KKT:
 
         ``E`` must hold :meth:`evaluate` at ``(q, v)`` (``t``, ``q``, ``v`` only
         feed ``T_u`` and the damping); it is not consumed (a solve can be repeated).
+        While the rows are independent this is :meth:`solve_direct` with ``E``'s ``M`` and ``h``
+        put back into ``data``; the regularized solve when that answer misses the rows.
         """
+        if self.direct and not self.guard.checking and not self.unilateral.released.size:
+            np.copyto(self._data_M, E.M)
+            np.copyto(self._data_nle, E.h)
+            if self.solve_direct(E, t, q, v, tau_full, out):
+                return out
+        return self._solve_regularized(E, t, q, v, tau_full, out)
+
+    def _solve_regularized(
+        self, E: Evaluation, t: float, q: FloatArray, v: FloatArray, tau_full: FloatArray, out: FloatArray
+    ) -> FloatArray:
+        """:meth:`solve` by the regularized Schur-complement solve (the module docstring), always."""
         guard, nc = self.guard, self.nc
         b = E.b
         np.subtract(tau_full, E.h, out=b)
@@ -313,9 +338,9 @@ class KKT:
             self._applied(b, t, q, v)
         if not nc:
             out[:] = b
-            qdd = dpotrs(E.c, out, 1, 1)[0]  # lower, overwrite_b
+            qdd = dpotrs(self.factor(E), out, 1, 1)[0]  # lower, overwrite_b
         else:
-            c = E.c
+            c = self.factor(E)
             X = dtrsm(1.0, c, E.A, 0, 1)  # [Y | z] = L^-1 [J^T | b] (left, lower; a copy: E stays reusable)
             G = dsyrk(1.0, X, 1.0, E.C, 1)  # upper: [[Y^T Y + eps I, Y^T z + d], [., z^T z]] (trans)
             cs, info = dpotrf(G[:nc, :nc], 0, 0, 1)  # upper, clean=0, overwrite (of f2py's copy of the block)
@@ -345,12 +370,11 @@ class KKT:
         """
         E = self._stage
         out = np.empty(self.nv) if out is None else out
-        if self.direct and not self.guard.checking and not self.unilateral.released.size:
-            self.evaluate(E, q, v, factor=False)
-            if self.solve_direct(E, t, q, v, tau_full, out):
-                return out
-        self.evaluate(E, q, v)
-        return self.solve(E, t, q, v, tau_full, out)
+        self.evaluate(E, q, v)  # data.M and data.nle are E's: no restore
+        direct = self.direct and not self.guard.checking and not self.unilateral.released.size
+        if direct and self.solve_direct(E, t, q, v, tau_full, out):
+            return out
+        return self._solve_regularized(E, t, q, v, tau_full, out)
 
     def solve_direct(
         self, E: Evaluation, t: float, q: FloatArray, v: FloatArray, tau_full: FloatArray, out: FloatArray
@@ -359,10 +383,10 @@ class KKT:
 
         Right after :meth:`evaluate` at ``(q, v)`` (``data.M`` and ``data.nle`` current).  One C++
         call (the Cholesky factor of ``M``, the Schur complement and its ``LLT``) instead of the
-        seven LAPACK calls of :meth:`solve`; the two agree to round-off while the rows are
+        eight LAPACK calls of the regularized solve; the two agree to round-off while the rows are
         independent, which :meth:`calibrate` checks (``direct``).  Returns False, writing
         nothing, when the answer misses the constraint rows (a factorization broken by nearly
-        dependent rows): the caller then solves with :meth:`solve`.
+        dependent rows): the caller then takes the regularized solve.
         """
         b = E.b
         np.copyto(b, tau_full)

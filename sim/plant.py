@@ -55,7 +55,9 @@ Schur complement at :meth:`Plant.reset`, and one proximal refinement step, so re
 (duplicated rows, planar closures, rank-deficient grasps) give the minimum-norm
 multipliers instead of a crash, while the non-redundant ones stay exact to
 round-off (:mod:`sim.kkt`, which also says how one evaluation is kept to few
-Python -> C++ calls).
+Python -> C++ calls).  While the rows are independent every RK4 stage takes Pinocchio's
+unregularized ``forwardDynamics`` instead, equal to round-off there, and falls back to the
+regularized solve when its answer misses the rows.
 
 Integration
 -----------
@@ -77,8 +79,8 @@ minimum-norm step in the kinetic-energy metric ``M(q)``,
 ``dq = -M^-1 J_c^T (J_c M^-1 J_c^T)^-1 Phi``, applied with ``pin.integrate``,
 until ``|Phi|_inf <= projection_tol``; then ``v`` by the ``M``-weighted projection
 ``v+ = v - M^-1 J_c^T (J_c M^-1 J_c^T)^-1 J_c v`` when ``|J_c v|_2 > projection_tol``.
-The terms evaluated for the projection at the end of a step (the factor of
-``M``, ``J_c``, the drift, ``h``) are exactly those of the first RK4 stage of the
+The terms evaluated for the projection at the end of a step (``M``, ``J_c``,
+the drift, ``h``) are exactly those of the first RK4 stage of the
 next step, which reuses them, so the projection costs little more than its
 checks; and the position check is itself cheap: a certificate from the relative
 placement of each weld's frames (one ``SE3.isIdentity`` per weld) confirms
@@ -475,7 +477,7 @@ class Plant:
 
     # ------------------------------------------------------------------ dynamics
     def _evaluate(self, E: Evaluation, q: FloatArray, v: FloatArray, project: bool) -> tuple[FloatArray, FloatArray]:
-        """Everything at ``(q, v)`` that does not depend on the torque, into ``E``: the factor of M, ``h``, the
+        """Everything at ``(q, v)`` that does not depend on the torque, into ``E``: M, ``h``, the
         elastic forces, ``J_c`` and the constraint right-hand side; returns ``(v, q)``.
 
         With ``project`` it first projects ``(q, v)`` onto the constraint

@@ -9,8 +9,8 @@ of the free-flyer with radians of the joints as a Euclidean projection does) and
 physical: the velocity correction is the one a constraint impulse ``J_c^T p``
 would make, the one that removes the least kinetic energy.
 
-Both start from the :class:`sim.kkt.Evaluation` at the configuration (the factor
-of ``M`` and ``J_c``, :meth:`sim.kkt.KKT.evaluate_position`), which the position
+Both start from the :class:`sim.kkt.Evaluation` at the configuration (``M``, whose
+factor they make when they move, and ``J_c``, :meth:`sim.kkt.KKT.evaluate_position`), which the position
 projection keeps current as it moves ``q``; the velocity-dependent terms are
 evaluated after both (:meth:`sim.kkt.KKT.evaluate_velocity`).  The usual case costs only the checks: after an
 RK4 step ``|Phi|_inf`` is about 1e-14, which the cheap certificate
@@ -60,8 +60,9 @@ def project_position(
                 f"the projection onto the constraints did not reach |Phi|_inf <= {tol:.1e} in {iters} Gauss-Newton "
                 f"iterations (it stopped at {err:.3e})",
             )
-        Y, cs = kkt.schur(E.c, E.J)
-        q = pin.integrate(kkt.model, q, -dtrsv(E.c, Y @ kkt.schur_solve(cs, phi), 1, 0, 1, 1))  # L^-T: lower, trans
+        c = kkt.factor(E)
+        Y, cs = kkt.schur(c, E.J)
+        q = pin.integrate(kkt.model, q, -dtrsv(c, Y @ kkt.schur_solve(cs, phi), 1, 0, 1, 1))  # L^-T: lower, trans
         kkt.evaluate_position(E, q, with_phi=True)
         iters += 1
     return q
@@ -74,8 +75,9 @@ def project_velocity(kkt: KKT, E: Evaluation, v: FloatArray, *, tol: float) -> F
     """
     Jv = E.J @ v
     if ddot(Jv, Jv) > tol * tol:
-        Y, cs = kkt.schur(E.c, E.J)
-        v = v - dtrsv(E.c, Y @ kkt.schur_solve(cs, Jv), 1, 0, 1, 1)  # L^-T: lower, trans
+        c = kkt.factor(E)
+        Y, cs = kkt.schur(c, E.J)
+        v = v - dtrsv(c, Y @ kkt.schur_solve(cs, Jv), 1, 0, 1, 1)  # L^-T: lower, trans
     return v
 
 

@@ -231,8 +231,10 @@ def test_redundant_rows_keep_the_regularized_solve_in_every_stage():
     assert not Plant(double, 1e-3, q0=q)._kkt.direct  # two equal rows: a singular Schur complement
 
 
-def _box_run(direct: bool | None, steps: int = 40) -> tuple[np.ndarray, np.ndarray, int]:
-    """A free run of the two arms with the box on the table; the stages' solver forced, and their count."""
+def _box_run(direct: bool | None, steps: int = 40) -> tuple[np.ndarray, np.ndarray, int, np.ndarray]:
+    """A free run of the two arms with the box on the table; the stages' solver forced, and their count.
+
+    Returns the final ``q``, ``v``, the number of direct solves and the multipliers of every step."""
     import sim.kkt as kkt_module
 
     asm = two_arms_box_on_table()
@@ -255,22 +257,49 @@ def _box_run(direct: bool | None, steps: int = 40) -> tuple[np.ndarray, np.ndarr
         kkt_module.DIRECT_TOLERANCE = -1.0
     try:
         tau = np.zeros(plant.n_actuated)
+        lam = []
         for _ in range(steps):
             plant.step(tau)
+            lam.append(plant.last_lambda.copy())
     finally:
         kkt_module.DIRECT_TOLERANCE = tol
-    return plant.state.q.copy(), plant.state.v.copy(), calls[0]
+    return plant.state.q.copy(), plant.state.v.copy(), calls[0], np.array(lam)
+
+
+def test_the_first_stage_is_unchanged_by_queries_that_move_the_plants_data_between_steps():
+    """The first stage restores its evaluation's M and h into data: a query in between changes nothing."""
+    asm = two_arms_box_on_table()
+    q0 = two_arms_box_q(asm)
+    runs = []
+    for query in (False, True):
+        plant = Plant(asm, 1e-3, q0=q0, check_stability=False)
+        assert plant._kkt.direct
+        tau = np.full(plant.n_actuated, 0.5)
+        for _ in range(15):
+            plant.step(tau)
+            if query:  # M, h and the kinematics of data at another state
+                plant.forward_dynamics(q0, np.ones(plant.nv), -tau)
+                plant.constraint_error(q0, np.ones(plant.nv))
+        runs.append((plant.state.q.copy(), plant.state.v.copy(), plant.last_lambda.copy()))
+    for a, b in zip(*runs, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert np.abs(runs[0][1]).max() > 1e-3
 
 
 def test_the_stages_direct_solve_equals_the_regularized_one_and_its_fall_back():
-    q_d, v_d, n_d = _box_run(True)
-    q_l, v_l, n_l = _box_run(False)
-    q_f, v_f, n_f = _box_run(None)
-    assert n_d == n_f == 3 * 40 and n_l == 0  # three of the four RK4 stages, every step
+    q_d, v_d, n_d, lam_d = _box_run(True)
+    q_l, v_l, n_l, lam_l = _box_run(False)
+    q_f, v_f, n_f, lam_f = _box_run(None)
+    # all four RK4 stages, every step (the first from the evaluation kept since the step before)
+    assert n_d == n_f == 4 * 40 and n_l == 0
     np.testing.assert_allclose(q_d, q_l, rtol=0, atol=1e-11)
     np.testing.assert_allclose(v_d, v_l, rtol=0, atol=1e-9)
+    # the reported multipliers (the first stage's): the table and the grasps carry ~10-100 N
+    assert np.abs(lam_l).max() > 1.0
+    np.testing.assert_allclose(lam_d, lam_l, rtol=0, atol=1e-7 * np.abs(lam_l).max())
     np.testing.assert_array_equal(q_f, q_l)  # refused: exactly the regularized path
     np.testing.assert_array_equal(v_f, v_l)
+    np.testing.assert_array_equal(lam_f, lam_l)
     assert np.abs(v_d).max() > 1e-3  # the arms moved (fell): the runs compared real dynamics
 
 
