@@ -9,8 +9,9 @@
   ``cooperative`` (two 7-DoF arms slide the box on the table, seed Part III), ``wall`` (Part II,
   every law) and ``part1`` (Part I, every law).
 - **Closed loop**: the wall time per step of :func:`sim.runlog.closed_loop` (controller, plant and
-  recording) against the controller and the plant timed alone over the same trajectory, and
-  against the two run in turn without feedback (what their interference costs).
+  recording) against the controller and the plant run in turn on the same trajectory without
+  feedback (the target: what the loop adds), and against each timed alone in its own hot loop
+  (what the two cost each other in the caches).
 - **Scaling**: controller and plant steps for 1, 2, 3, 4 and 6 arms holding one body
   (:func:`sim.scenes.arms_around_object`).
 """
@@ -40,7 +41,7 @@ __all__ = [
 
 DT = 1e-3
 CONTROLLER_TARGET = 3.0
-CLOSED_LOOP_TARGET = 1.2
+CLOSED_LOOP_TARGET = 1.2  # the loop over its controller and plant steps as they run in it (in turn)
 SCALING_TARGET = 4.0  # the step for 6 arms within 4x of the step for 2
 
 
@@ -227,33 +228,45 @@ def controller_report(names: list[str] | None = None) -> tuple[list[str], dict[s
 
 
 class ClosedLoop(NamedTuple):
-    """Per step [us]: the closed loop, the controller and the plant alone on the same trajectory, the ratio;
-    ``alternating``: the two parts run in turn on the recorded states, without feedback (their interference)."""
+    """The closed-loop benchmark (:func:`closed_loop_timing`), times per step [us] and ratios.
+
+    - ``loop``: the closed loop (controller, plant, the scenario's recording);
+    - ``turns``: the controller and the plant run in turn on the loop's recorded states and torques,
+      no feedback, no recording: the two parts as they run in the loop;
+    - ``controller``, ``plant``: each alone over the same states, in its own hot loop;
+    - ``ratio``: ``loop / turns``, what the loop adds to its two calls (the target);
+    - ``interference``: ``turns / (controller + plant)``, what running the two in turn costs them
+      (their code and data evict each other from the caches, docs/architecture.md, "Speed");
+    - ``isolated``: ``loop / (controller + plant)``, the product of the two.
+
+    The times are medians over the rounds, and each ratio is the median of the round's own ratios.
+    """
 
     loop: float
+    turns: float
     controller: float
     plant: float
     ratio: float
+    interference: float
+    isolated: float
     real_time_factor: float
-    alternating: float
 
 
-def closed_loop_timing(make: Callable[[], tuple[Any, Any, int]] = _cooperative, runs: int = 3) -> ClosedLoop:
+def closed_loop_timing(make: Callable[[], tuple[Any, Any, int]] = _cooperative, runs: int = 5) -> ClosedLoop:
     """The closed loop (controller + plant + the scenario's recording) against its parts on the same states.
 
     ``runs`` rounds, each timing the loop, then the controller and the plant alone over the loop's
     trajectory, then the two in turn on that trajectory (step ``k``'s recorded state to the
-    controller, its recorded torque to the plant: no feedback, no recording); fresh objects each
-    time.  Each figure is its best round, so that the machine's noise slows the four alike.  The
-    alternating figure over the sum of the parts is what running two workloads in turn costs on
-    this machine (their code and data evict each other from the caches); the loop over it is what
-    the loop itself adds.
+    controller, its recorded torque to the plant); fresh objects each time.  A round takes about a
+    second, so its four figures share the machine's phase: each ratio is taken within a round and
+    the median over the rounds is reported (the machine's speed drifts by more than the target's
+    margin between rounds).
     """
     from sim.runlog import closed_loop
 
     ctrl, plant, steps = make()
     _, _, trajectory = _record(ctrl, plant, steps, steps)  # also loads every kernel the step calls
-    loops, ctrls, plants, turns = [], [], [], []
+    rounds = []
     for _ in range(runs):
         ctrl, plant, _ = make()
         table: list[float] = []
@@ -261,37 +274,48 @@ def closed_loop_timing(make: Callable[[], tuple[Any, Any, int]] = _cooperative, 
         def observe(p: Any, table: list[float] = table) -> None:  # the scenario's recording of the table force
             table.append(p.last_surface_forces.get("contact0", 0.0))
 
-        loops.append(closed_loop(plant, ctrl, steps, progress=False, desc="", observe=observe))
+        loop = closed_loop(plant, ctrl, steps, progress=False, desc="", observe=observe)
         ctrl, plant, _ = make()
         t0 = time.perf_counter()
         for s in trajectory:
             ctrl.torques(s.t, s.measurement)
-        ctrls.append(time.perf_counter() - t0)
+        alone_c = time.perf_counter() - t0
         t0 = time.perf_counter()
         for s in trajectory:
             plant.step(s.tau)
-        plants.append(time.perf_counter() - t0)
+        alone_p = time.perf_counter() - t0
         ctrl, plant, _ = make()
         t0 = time.perf_counter()
         for s in trajectory:
             ctrl.torques(s.t, s.measurement)
             plant.step(s.tau)
-        turns.append(time.perf_counter() - t0)
-    loop_us, ctrl_us, plant_us, turn_us = (min(x) / steps * 1e6 for x in (loops, ctrls, plants, turns))
-    return ClosedLoop(loop_us, ctrl_us, plant_us, loop_us / (ctrl_us + plant_us), DT * 1e6 / loop_us, turn_us)
+        turns = time.perf_counter() - t0
+        rounds.append((loop, turns, alone_c, alone_p))
+    loop_s, turns_s, ctrl_s, plant_s = (statistics.median(col) for col in zip(*rounds, strict=True))
+    per_step = 1e6 / steps
+    return ClosedLoop(
+        loop=loop_s * per_step,
+        turns=turns_s * per_step,
+        controller=ctrl_s * per_step,
+        plant=plant_s * per_step,
+        ratio=statistics.median(r[0] / r[1] for r in rounds),
+        interference=statistics.median(r[1] / (r[2] + r[3]) for r in rounds),
+        isolated=statistics.median(r[0] / (r[2] + r[3]) for r in rounds),
+        real_time_factor=DT * 1e6 / (loop_s * per_step),
+    )
 
 
 def closed_loop_report() -> tuple[list[str], ClosedLoop]:
     """Report lines of :func:`closed_loop_timing` on the cooperative scenario."""
     r = closed_loop_timing()
     lines = [
-        "closed loop, cooperative scenario (controller + plant + recording), per step:",
-        f"  loop {r.loop:8.1f} us   controller alone {r.controller:8.1f} us   plant alone {r.plant:8.1f} us",
-        f"  ratio {r.ratio:.2f} (target <= {CLOSED_LOOP_TARGET:g});  real-time factor {r.real_time_factor:.2f} "
-        "at dt = 1 ms",
-        f"  the two parts in turn without feedback {r.alternating:8.1f} us: "
-        f"{r.alternating / (r.controller + r.plant):.2f} x the parts (their interference); "
-        f"the loop is {r.loop / r.alternating:.2f} x that",
+        "closed loop, cooperative scenario (controller + plant + recording), per step (medians of 5 rounds):",
+        f"  loop {r.loop:8.1f} us   its two parts run in turn (no feedback, no recording) {r.turns:8.1f} us",
+        f"  ratio {r.ratio:.2f} (target <= {CLOSED_LOOP_TARGET:g}: what the loop adds to its parts);  "
+        f"real-time factor {r.real_time_factor:.2f} at dt = 1 ms",
+        f"  each part alone in its own hot loop: controller {r.controller:8.1f} us, plant {r.plant:8.1f} us; "
+        f"in turn they cost {r.interference:.2f} x that (they evict each other from the caches), "
+        f"so the loop is {r.isolated:.2f} x the parts alone",
     ]
     return lines, r
 

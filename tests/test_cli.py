@@ -58,27 +58,61 @@ def test_reproduce_is_wired_into_the_cli(capsys, tmp_path):
 
 
 def test_closed_loop_timing_reports_the_loop_its_parts_and_their_interference():
-    """The closed-loop benchmark on a small scene (Part I PD): each figure is a time per step, the ratio and the
-    real-time factor follow from them, and the loop and the alternating run both apply every step (no timing
-    asserted: speed is a benchmark's, not a unit test's)."""
+    """The closed-loop benchmark on a small scene (Part I PD): each figure is a time per step, the ratios
+    and the real-time factor follow from them, and the loop, the parts alone and the parts in turn all
+    apply every step (no timing asserted: speed is a benchmark's, not a unit test's)."""
     from sim.bench_steps import SCENARIOS, closed_loop_timing
 
     make = SCENARIOS["part1 PD"]
     calls: list[int] = []
+    plant_steps: list[int] = []
 
     def counted():
         ctrl, plant, _ = make()
-        step = ctrl.step
+        step, advance = ctrl.step, plant.step
 
         def count(*args, **kwargs):
             calls.append(1)
             return step(*args, **kwargs)
 
-        ctrl.step = count
+        def count_plant(*args, **kwargs):
+            plant_steps.append(1)
+            return advance(*args, **kwargs)
+
+        ctrl.step, plant.step = count, count_plant
         return ctrl, plant, 50
 
     r = closed_loop_timing(counted, runs=1)
-    assert len(calls) == 4 * 50  # recording, loop, controller alone, alternating
-    assert min(r.loop, r.controller, r.plant, r.alternating) > 0.0
-    assert r.ratio == pytest.approx(r.loop / (r.controller + r.plant))
+    assert len(calls) == 4 * 50  # recording, loop, controller alone, in turn
+    assert len(plant_steps) == 4 * 50  # recording, loop, plant alone, in turn
+    assert min(r.loop, r.turns, r.controller, r.plant) > 0.0
+    assert r.ratio == pytest.approx(r.loop / r.turns)  # one round: the medians are its figures
+    assert r.interference == pytest.approx(r.turns / (r.controller + r.plant))
+    assert r.isolated == pytest.approx(r.loop / (r.controller + r.plant))
     assert r.real_time_factor == pytest.approx(1e3 / r.loop)
+
+
+def test_closed_loop_timing_takes_each_ratio_within_a_round(monkeypatch):
+    """Three rounds on a fake clock: each ratio is the median of the rounds' own ratios (not a ratio of
+    medians, which a slow phase of the machine in one round would skew), the times are medians."""
+    import types
+
+    import sim.bench_steps
+    import sim.runlog
+    from sim.bench_steps import SCENARIOS, closed_loop_timing
+
+    make = SCENARIOS["part1 PD"]
+    # per round: the loop, the two parts in turn, the controller alone and the plant alone [s]
+    rounds = [(1.0, 1.0, 0.25, 0.25), (4.0, 2.0, 1.0, 1.0), (3.0, 2.5, 1.0, 1.5)]
+    loops = iter(r[0] for r in rounds)
+    # perf_counter readings: the recording's start and end, then per round each part's start and end
+    ticks = iter([0.0, 1.0] + [x for r in rounds for x in (0.0, r[2], 0.0, r[3], 0.0, r[1])])
+    monkeypatch.setattr(sim.runlog, "closed_loop", lambda *a, **k: next(loops))
+    monkeypatch.setattr(sim.bench_steps, "time", types.SimpleNamespace(perf_counter=lambda: next(ticks)))
+
+    r = closed_loop_timing(lambda: (*make()[:2], 10), runs=3)
+    assert r.ratio == pytest.approx(1.2)  # loop / turns per round: 1.0, 2.0, 1.2 (of the medians: 1.5)
+    assert r.interference == pytest.approx(1.0)  # turns / (controller + plant): 2.0, 1.0, 1.0
+    assert r.isolated == pytest.approx(2.0)  # loop / (controller + plant): 2.0, 2.0, 1.2
+    assert r.loop == pytest.approx(3.0e6 / 10) and r.turns == pytest.approx(2.0e6 / 10)
+    assert r.controller == pytest.approx(1.0e6 / 10) and r.plant == pytest.approx(1.0e6 / 10)
