@@ -357,11 +357,11 @@ def scaling_report(counts: tuple[int, ...] = (1, 2, 3, 4, 6)) -> tuple[list[str]
 
 
 def blas_report(arms: int = 6) -> tuple[list[str], tuple[float, float]]:
-    """The plant step for ``arms`` arms with the BLAS's own thread count and with one thread (same run)."""
+    """The plant and controller steps for ``arms`` arms with the BLAS's own thread count and with one
+    thread (same run); returns the report lines and the plant's two times [us]."""
     from qphybrid.threads import blas_threads, limit_blas_threads
 
-    make = _around(arms)
-    _, plant, _ = make()
+    ctrl, plant, _ = _around(arms)()
     m_q, m_v = plant.state.q.copy(), plant.state.v.copy()
     tau = np.zeros(plant.n_actuated)
 
@@ -369,13 +369,21 @@ def blas_report(arms: int = 6) -> tuple[list[str], tuple[float, float]]:
         plant.reset(m_q, m_v, 0.0)
         plant.step(tau)
 
+    step()
+    state = plant.state
+
+    def control() -> None:  # idempotent at one t: the same state and forces every call
+        ctrl.torques(state.t, state, forces=plant)
+
     limit_blas_threads(None)  # the library's default limit off: the BLAS's own threads
     default_threads = blas_threads()
-    t_default = best(step, number=50, repeat=5)
+    p_default, c_default = best(step, number=50, repeat=5), best(control, number=50, repeat=5)
     limit_blas_threads(1)
-    t_one = best(step, number=50, repeat=5)
+    p_one, c_one = best(step, number=50, repeat=5), best(control, number=50, repeat=5)
     lines = [
-        f"BLAS threads, plant step with {arms} arms: {t_default:.1f} us with {default_threads} threads, "
-        f"{t_one:.1f} us with 1 (the default: QPHYBRID_BLAS_THREADS=keep leaves the BLAS alone)"
+        f"BLAS threads, {arms} arms, with the BLAS's own {default_threads} threads and with 1 (the default; "
+        "QPHYBRID_BLAS_THREADS=keep leaves the BLAS alone):",
+        f"  plant step (with its reset) {p_default:8.1f} us and {p_one:8.1f} us; "
+        f"controller step {c_default:8.1f} us and {c_one:8.1f} us",
     ]
-    return lines, (t_default, t_one)
+    return lines, (p_default, p_one)

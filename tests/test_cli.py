@@ -116,3 +116,15 @@ def test_closed_loop_timing_takes_each_ratio_within_a_round(monkeypatch):
     assert r.isolated == pytest.approx(2.0)  # loop / (controller + plant): 2.0, 2.0, 1.2
     assert r.loop == pytest.approx(3.0e6 / 10) and r.turns == pytest.approx(2.0e6 / 10)
     assert r.controller == pytest.approx(1.0e6 / 10) and r.plant == pytest.approx(1.0e6 / 10)
+
+
+def test_blas_report_times_both_steps_under_both_thread_counts_and_leaves_one_thread():
+    """``qphybrid bench blas`` on one arm: both steps timed with the BLAS's own threads and with one, and the
+    library's default (one thread) in force afterwards (no timing asserted)."""
+    from qphybrid.threads import blas_threads
+    from sim.bench_steps import blas_report
+
+    lines, (p_default, p_one) = blas_report(arms=1)
+    assert p_default > 0.0 and p_one > 0.0
+    assert "plant step" in lines[1] and "controller step" in lines[1]
+    assert blas_threads() and all(n == 1 for n in blas_threads())
