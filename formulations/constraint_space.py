@@ -294,6 +294,29 @@ class SingleArmConstraintSpace:
         pin.computeJointJacobiansTimeVariation(model, data, q, v)
         pin.forwardKinematics(model, data, q, v)
         pin.updateFramePlacements(model, data)
+        M = pin.crba(model, data, q)  # upper triangle
+        C = pin.computeCoriolisMatrix(model, data, q, v)
+        G = pin.computeGeneralizedGravity(model, data, q)
+        return self._terms(data, q, v, M, C, G)
+
+    def terms_given(self, data: pin.Data, q: _Vector, v: _Vector, M: _Vector, h: _Vector) -> ConstraintSpaceTerms:
+        """:meth:`terms` with ``M(q)`` and ``h = C(q, qd) qd + G(q)`` already evaluated (a controller's step).
+
+        ``q``, ``v``, ``M`` and ``h`` must be finite and of the model's sizes (not checked). One
+        ``computeCoriolisMatrix`` on ``data`` gives ``C`` and leaves the joint Jacobians, their
+        time variation, placements and velocities that the frame's terms read; ``G = h - C qd``.
+        Equal to :meth:`terms` to round-off.
+        """
+        model = self.assembly.model
+        C = pin.computeCoriolisMatrix(model, data, q, v)
+        pin.updateFramePlacement(model, data, self.frame)
+        return self._terms(data, q, v, M, C, h - C @ v)
+
+    def _terms(
+        self, data: pin.Data, q: _Vector, v: _Vector, M: _Vector, C: _Vector, G: _Vector
+    ) -> ConstraintSpaceTerms:
+        """Part II eqs 22-27 from the dynamics and the frame's kinematics left in ``data`` (and ``data.oMf``)."""
+        model = self.assembly.model
         J = pin.getFrameJacobian(model, data, self.frame, LWA)
         J_dot = pin.getFrameJacobianTimeVariation(model, data, self.frame, LWA)
         p = data.oMf[self.frame].translation.copy()
@@ -301,9 +324,6 @@ class SingleArmConstraintSpace:
         sp = self.surface.evaluate(p, pdot)
         assert sp.tangent is not None and sp.tangent_jacobian is not None  # has_tangent checked in __init__
         Jt_dot = self.surface.tangent_jacobian_rate(p, pdot)
-        M = pin.crba(model, data, q)  # upper triangle
-        C = pin.computeCoriolisMatrix(model, data, q, v)
-        G = pin.computeGeneralizedGravity(model, data, q)
         J_w, J_w_dot, M_w, C_w, G_w, xd_w, x_f, cond = _transform(
             J,
             J_dot,

@@ -62,6 +62,8 @@ from formulations.errors import ParameterError, SingularJacobianError
 from formulations.grasp import grasp_matrix, null_space, object_dynamics_terms
 from formulations.spatial import skew
 
+_Vector = NDArray[np.float64]
+
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
@@ -268,6 +270,37 @@ class CooperativeConstraintSpace:
         pin.computeJointJacobiansTimeVariation(model, data, q, v)
         pin.forwardKinematics(model, data, q, v)
         pin.updateFramePlacements(model, data)
+        M = pin.crba(model, data, q)
+        M = np.triu(M) + np.triu(M, 1).T
+        C = pin.computeCoriolisMatrix(model, data, q, v)
+        G = pin.computeGeneralizedGravity(model, data, q)
+        return self._terms(data, q, v, M, C, G)
+
+    def terms_given(self, data: pin.Data, q: _Vector, v: _Vector, M: _Vector, h: _Vector) -> CooperativeTerms:
+        """:meth:`terms` with ``M(q)`` (full) and ``h = C(q, qd) qd + G(q)`` already evaluated (a controller's step).
+
+        ``q``, ``v``, ``M`` and ``h`` must be finite and of the model's sizes (not checked). One
+        ``computeCoriolisMatrix`` on ``data`` gives ``C`` and leaves the joint Jacobians, their time
+        variation, placements and velocities that the frames' terms read; ``G = h - C qd``. Equal
+        to :meth:`terms` to round-off.
+        """
+        model = self.assembly.model
+        C = pin.computeCoriolisMatrix(model, data, q, v)
+        pin.updateFramePlacements(model, data)
+        return self._terms(data, q, v, M, C, h - C @ v)
+
+    def _terms(
+        self,
+        data: pin.Data,
+        q: _Vector,
+        v: _Vector,
+        M_full: _Vector,
+        C_full: _Vector,
+        G_full: _Vector,
+    ) -> CooperativeTerms:
+        """Part III eqs 24-40 from the joint-space dynamics and the frames' kinematics left in ``data``."""
+        asm = self.assembly
+        model = asm.model
         obj = asm.obj
         assert obj is not None  # checked in __init__
         rows = np.array([0, 1, 5]) if self.planar else np.arange(6)
@@ -304,10 +337,6 @@ class CooperativeConstraintSpace:
         S, S_dot = self._internal_basis(Q, Q_dot, r_arr, rd_arr)
         # joint-space terms of the arms (block diagonal: arms couple only through the object)
         qd_s = v[act]
-        M_full = pin.crba(model, data, q)
-        M_full = np.triu(M_full) + np.triu(M_full, 1).T
-        C_full = pin.computeCoriolisMatrix(model, data, q, v)
-        G_full = pin.computeGeneralizedGravity(model, data, q)
         M_s, C_s, G_s = M_full[np.ix_(act, act)], C_full[np.ix_(act, act)], G_full[act]
         gravity = model.gravity.linear
         if self.planar:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from formulations.arms import neutral_configuration, planar_two_link, spatial_arm
@@ -119,3 +120,22 @@ def test_elastic_contact_keeps_the_penetration_coordinate():
     q = wall_q(1.201, 0.5)
     t = cs.terms(asm.create_data(), q, np.zeros(2))
     assert t.x_f == pytest.approx(0.001, abs=1e-12)  # seed eq 18: x_fa - x_f
+
+
+@pytest.mark.parametrize("name, asm, q", SCENES, ids=[s[0] for s in SCENES])
+def test_terms_given_the_context_dynamics_equal_the_terms_computed_alone(name, asm, q):
+    """``terms_given`` with ``M`` and ``h`` from ``pin.computeAllTerms`` (as a controller's step context has
+    them) against :meth:`terms` on its own data, at moving states."""
+    cs = SingleArmConstraintSpace(asm)
+    model = asm.model
+    for k in range(3):
+        q_k = q + 0.05 * k * RNG.standard_normal(model.nq)
+        v = RNG.standard_normal(model.nv)
+        ref = cs.terms(asm.create_data(), q_k, v)
+        full = asm.create_data()
+        pin.computeAllTerms(model, full, q_k, v)
+        got = cs.terms_given(asm.create_data(), q_k, v, full.M.copy(), full.nle.copy())
+        for field in ref._fields:
+            a, b = np.asarray(getattr(ref, field)), np.asarray(getattr(got, field))
+            np.testing.assert_allclose(b, a, rtol=1e-11, atol=1e-11 * (1.0 + np.abs(a).max()), err_msg=field)
+        assert np.abs(ref.G_w).max() > 1.0 and np.abs(ref.J_w_dot).max() > 1e-3  # gravity and motion enter

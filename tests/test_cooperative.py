@@ -150,3 +150,24 @@ def test_bad_input():
     asm, _ = planar_triple()
     with pytest.raises(ParameterError, match="pass reference_q"):
         CooperativeConstraintSpace(asm)
+
+
+@pytest.mark.parametrize("name", SCENES)
+def test_terms_given_the_context_dynamics_equal_the_terms_computed_alone(name):
+    """``terms_given`` with ``M`` and ``h`` from ``pin.computeAllTerms`` (as a controller's step context has
+    them) against :meth:`terms` on its own data, at a moving state on the manifold."""
+    asm, q = SCENES[name]()
+    cs = _space(asm, q)
+    v = asm.project_velocity(q, RNG.normal(size=asm.nv))
+    ref = cs.terms(asm.create_data(), q, v)
+    full = asm.create_data()
+    pin.computeAllTerms(asm.model, full, q, v)
+    got = cs.terms_given(asm.create_data(), q, v, full.M.copy(), full.nle.copy())
+    for field in ref._fields:
+        a, b = getattr(ref, field), getattr(got, field)
+        if isinstance(a, np.ndarray):
+            scale = 1.0 + (np.abs(a).max() if a.size else 0.0)
+            np.testing.assert_allclose(b, a, rtol=1e-10, atol=1e-10 * scale, err_msg=field)
+        else:
+            assert b == pytest.approx(a, rel=1e-10, abs=1e-12), field
+    assert np.abs(ref.G_c).max() > 1.0  # gravity enters

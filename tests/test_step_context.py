@@ -104,3 +104,77 @@ def test_a_new_limit_is_a_new_term():
     np.testing.assert_allclose(custom.qdd, builtin.qdd, atol=1e-6)
     with pytest.raises(ParameterError, match=r"limits must be qphybrid\.terms\.Term objects, got str"):
         HybridQP(asm, limits=["tau <= 5"])  # type: ignore[list-item]
+
+
+@pytest.mark.parametrize("law_name", ["computed_torque", "robust_adaptive", "impedance"])
+def test_a_part2_law_reads_the_contexts_dynamics_and_equals_the_law_alone(monkeypatch, law_name):
+    """Through the controller a Part II law (eqs 22-27) takes ``M`` and ``h`` from the step context and
+    computes only the Coriolis matrix (with the frame's kinematics) itself; its record equals the same law
+    stepped alone, which computes everything (its own crba, gravity, kinematics)."""
+    import sim.scenario_wall as sw
+
+    ctrl, _, law, q0 = sw._build(law_name, "daqp")
+    _, _, alone, _ = sw._build(law_name, "daqp")
+    rng = np.random.default_rng(3)
+    states = [(1e-3 * k, q0 + 0.01 * rng.standard_normal(q0.size), rng.standard_normal(q0.size)) for k in range(4)]
+    ctrl.torques(states[0][0], Measurement(states[0][0], states[0][1], states[0][2], {"contact0": 9.0}, {}))
+    alone.step(states[0][0], states[0][1], states[0][2], 9.0)
+    calls: dict[str, int] = {}
+    names = ("crba", "computeGeneralizedGravity", "forwardKinematics", "updateFramePlacements")
+    for name in (*names, "computeJointJacobiansTimeVariation", "computeCoriolisMatrix"):
+        original = getattr(pin, name)
+
+        def counted(*args, _name=name, _f=original, **kw):
+            calls[_name] = calls.get(_name, 0) + 1
+            return _f(*args, **kw)
+
+        monkeypatch.setattr(pin, name, counted)
+    records = []
+    for t, q, v in states[1:]:
+        ctrl.torques(t, Measurement(t, q, v, {"contact0": 9.0}, {}))
+        records.append(law.signals())
+    regressor = 0 if law_name == "computed_torque" else 1  # the adaptive laws' regressor (its own pass)
+    assert calls == {"computeCoriolisMatrix": 3 * (1 + regressor)}
+    calls.clear()
+    for (t, q, v), got in zip(states[1:], records, strict=True):
+        ref = alone.step(t, q, v, 9.0)
+        assert got is not None and np.abs(ref.tau).max() > 1.0
+        for field in ("tau", "F", "e_t", "e_force"):
+            np.testing.assert_allclose(getattr(got, field), getattr(ref, field), rtol=1e-10, atol=1e-10)
+    assert calls["crba"] == 3 and calls["computeGeneralizedGravity"] == 3  # alone: every term itself
+
+
+def test_a_cooperative_torque_law_reads_the_contexts_dynamics_and_equals_the_law_alone(monkeypatch):
+    """Through the controller the robust adaptive cooperative law (Part III eqs 24-40) takes ``M`` and ``h``
+    from the step context; its record equals the same law stepped alone (its own crba and gravity)."""
+    import sim.scenario_cooperative as sc
+
+    ctrl, _, q0, _, _ = sc._build("robust_adaptive", "daqp", "inertia")
+    alone = sc._build("robust_adaptive", "daqp", "inertia")[0].law
+    law = ctrl.law
+    rng = np.random.default_rng(4)
+    asm = ctrl.assembly
+    wrenches = {"left": np.array([1.0, 2.0, 3.0, 0.1, 0.2, 0.3]), "right": np.array([-1.0, -2.0, 3.0, 0.0, 0.1, 0.0])}
+    states = []
+    for k in range(4):
+        v = asm.project_velocity(q0, 0.1 * rng.standard_normal(asm.nv))
+        states.append((1e-3 * k, q0, v))
+    calls: dict[str, int] = {}
+    for name in ("crba", "computeGeneralizedGravity", "computeJointJacobiansTimeVariation"):
+        original = getattr(pin, name)
+
+        def counted(*args, _name=name, _f=original, **kw):
+            calls[_name] = calls.get(_name, 0) + 1
+            return _f(*args, **kw)
+
+        monkeypatch.setattr(pin, name, counted)
+    records = []
+    for t, q, v in states:
+        ctrl.torques(t, Measurement(t, q, v, {"contact0": 20.0}, wrenches))
+        records.append(law.signals())
+    assert calls == {}  # M and h from the context, C and the kinematics from one Coriolis pass
+    for (t, q, v), got in zip(states, records, strict=True):
+        ref = alone.step(t, q, v, wrenches, 20.0)
+        assert got is not None and np.abs(ref.tau).max() > 1.0
+        np.testing.assert_allclose(got.tau, ref.tau, rtol=1e-9, atol=1e-9)
+    assert calls["crba"] == 4 and calls["computeGeneralizedGravity"] == 4  # alone: every term itself

@@ -475,14 +475,25 @@ class _HybridLaw(Law):
         """Size of the torque vector (the arm's joints)."""
         return self.assembly.n_actuated
 
-    def _measure(self, t: float, q: Vector, v: Vector) -> tuple[ConstraintSpaceTerms, TangentErrors]:
-        """The constraint-space terms and tangent errors at ``(q, v)`` (validated by :meth:`step`)."""
-        terms = self.space.terms(self.data, q, v, checked=True)
+    def _measure(
+        self, t: float, q: Vector, v: Vector, given: tuple[Vector, Vector] | None
+    ) -> tuple[ConstraintSpaceTerms, TangentErrors]:
+        """The constraint-space terms and tangent errors at ``(q, v)`` (validated by :meth:`step`).
+
+        ``given``: ``(M, h)`` at ``(q, v)`` from the controller's step context (same model), so that
+        only what the context lacks is computed (``SingleArmConstraintSpace.terms_given``).
+        """
+        if given is None:
+            terms = self.space.terms(self.data, q, v, checked=True)
+        else:
+            terms = self.space.terms_given(self.data, q, v, *given)
         R = self.data.oMf[self.space.frame].rotation if self.task.angular else _NO_ROTATION  # planar point: unused
         return terms, self.task.errors(t, terms.x_t, R, terms.xd_w[1:])
 
     @abstractmethod
-    def _evaluate(self, t: float, q: Vector, v: Vector, force: float) -> HybridSignals: ...
+    def _evaluate(
+        self, t: float, q: Vector, v: Vector, force: float, given: tuple[Vector, Vector] | None = None
+    ) -> HybridSignals: ...
 
     def step(self, t: float, q: ArrayLike, v: ArrayLike, force: ForceInput) -> HybridSignals:
         """Evaluate the law at ``t``, state ``(q, v)`` and measured normal force; return (and keep) its signals."""
@@ -490,9 +501,11 @@ class _HybridLaw(Law):
         f = _scalar_force(force, "force")
         return self._step(t, as_vector(q, self.assembly.nq, "q"), as_vector(v, self.assembly.nv, "v"), f)
 
-    def _step(self, t: float, q: Vector, v: Vector, force: float) -> HybridSignals:
-        """:meth:`step` on a checked time, state and force."""
-        rec = self._evaluate(t, q, v, force)
+    def _step(
+        self, t: float, q: Vector, v: Vector, force: float, given: tuple[Vector, Vector] | None = None
+    ) -> HybridSignals:
+        """:meth:`step` on a checked time, state and force (``given``: see :meth:`_measure`)."""
+        rec = self._evaluate(t, q, v, force, given)
         if not np.isfinite(rec.tau).all():
             raise NonFiniteError(f"{type(self).__name__} produced a non-finite torque {rec.tau} at t={t}")
         self._last = rec
@@ -518,7 +531,8 @@ class _HybridLaw(Law):
         """The law's torque ``T = J_w^T F`` at the measured state and normal force (the torque realization)."""
         force = m.surface_force(self.contact, type(self).__name__)
         t = check_time(t)
-        rec = self._step(t, m.q, m.v, _scalar_force(force, "force"))  # the context's state is checked
+        given = (m.M, m.h) if m.model is self.assembly.model else None  # the context's M and h are this model's
+        rec = self._step(t, m.q, m.v, _scalar_force(force, "force"), given)  # the context's state is checked
         return Demand(
             rec,
             tau=rec.tau,
@@ -589,8 +603,10 @@ class HybridComputedTorque(_HybridLaw):
         super().reset()
         self.targets.reset()
 
-    def _evaluate(self, t: float, q: Vector, v: Vector, force: float) -> HybridSignals:
-        terms, err = self._measure(t, q, v)
+    def _evaluate(
+        self, t: float, q: Vector, v: Vector, force: float, given: tuple[Vector, Vector] | None = None
+    ) -> HybridSignals:
+        terms, err = self._measure(t, q, v, given)
         lam_d = self.lambda_d(t)
         tg = self.targets(t, err, np.array([force]), lam_d)  # eqs 30b-32, shared with SurfaceAccelerationLaw
         self._targets = tg
@@ -786,8 +802,10 @@ class RobustAdaptiveHybrid(_AdaptiveHybridLaw):
         rho = float(np.linalg.eigvalsh(self.k)[0])
         return d / rho, d / (rho * float(np.min(self.k_a)))
 
-    def _evaluate(self, t: float, q: Vector, v: Vector, force: float) -> HybridSignals:
-        terms, err = self._measure(t, q, v)
+    def _evaluate(
+        self, t: float, q: Vector, v: Vector, force: float, given: tuple[Vector, Vector] | None = None
+    ) -> HybridSignals:
+        terms, err = self._measure(t, q, v, given)
         lam_d = float(self.lambda_d(t)[0])
         e_lam = force - lam_d
         dt, st = self.states.base(t)
@@ -888,8 +906,10 @@ class AdaptiveHybridImpedance(_AdaptiveHybridLaw):
                 stacklevel=4,
             )
 
-    def _evaluate(self, t: float, q: Vector, v: Vector, force: float) -> HybridSignals:
-        terms, err = self._measure(t, q, v)
+    def _evaluate(
+        self, t: float, q: Vector, v: Vector, force: float, given: tuple[Vector, Vector] | None = None
+    ) -> HybridSignals:
+        terms, err = self._measure(t, q, v, given)
         self._check_gain_condition(terms.M_w)
         f_d = float(self.f_d(t)[0])
         e_f = f_d - force

@@ -353,8 +353,13 @@ class _CooperativeLaw(Law):
         return self.assembly.n_actuated
 
     # ------------------------------------------------------------------ pieces
-    def _measure(self, t: float, q: Vector, v: Vector) -> tuple[CooperativeTerms, TangentErrors]:
-        terms = self.space.terms(self.data, q, v)
+    def _measure(
+        self, t: float, q: Vector, v: Vector, given: tuple[Vector, Vector] | None
+    ) -> tuple[CooperativeTerms, TangentErrors]:
+        """The constraint-space terms and tangent errors at ``(q, v)``; ``given``: ``(M, h)`` at ``(q, v)``
+        from the controller's step context (same model), so that only what it lacks is computed."""
+        space = self.space
+        terms = space.terms(self.data, q, v) if given is None else space.terms_given(self.data, q, v, *given)
         data, asm = self.data, self.assembly
         if self.m == 1:
             assert self.space.surface is not None
@@ -399,7 +404,9 @@ class _CooperativeLaw(Law):
         return q_, v_, Fs, lam_
 
     @abstractmethod
-    def _evaluate(self, t: float, q: Vector, v: Vector, F_s: Vector, lam: Vector) -> CooperativeSignals: ...
+    def _evaluate(
+        self, t: float, q: Vector, v: Vector, F_s: Vector, lam: Vector, given: tuple[Vector, Vector] | None = None
+    ) -> CooperativeSignals: ...
 
     # ------------------------------------------------------------------ public API
     def step(
@@ -416,8 +423,13 @@ class _CooperativeLaw(Law):
         mapping arm -> wrench such as the plant's ``last_grasp_wrenches``),
         ``lam`` the measured normal force of the surface (when there is one).
         """
-        t = check_time(t)
-        rec = self._evaluate(t, *self._inputs(q, v, F_s, lam))
+        return self._step(check_time(t), *self._inputs(q, v, F_s, lam))
+
+    def _step(
+        self, t: float, q: Vector, v: Vector, F_s: Vector, lam: Vector, given: tuple[Vector, Vector] | None = None
+    ) -> CooperativeSignals:
+        """:meth:`step` on checked inputs (``given``: see :meth:`_measure`)."""
+        rec = self._evaluate(t, q, v, F_s, lam, given)
         if not np.all(np.isfinite(rec.tau)):
             raise NonFiniteError(f"{type(self).__name__} produced a non-finite torque {rec.tau} at t={t}")
         self._last = rec
@@ -456,7 +468,8 @@ class _CooperativeLaw(Law):
     def update(self, t: float, m: StepContext, realization: str) -> Demand:
         """The law's torque ``T_s = J_c^T T_cs`` at the measured state and forces (the torque realization)."""
         F_s, lam = self._measured(m)
-        return self._demand(self.step(t, m.q, m.v, F_s, lam))
+        given = (m.M, m.h) if m.model is self.assembly.model else None  # the context's M and h are this model's
+        return self._demand(self._step(check_time(t), *self._inputs(m.q, m.v, F_s, lam), given))
 
 
 class CooperativeComputedTorque(_CooperativeLaw):
@@ -526,8 +539,10 @@ class CooperativeComputedTorque(_CooperativeLaw):
         super().reset()
         self.targets.reset()
 
-    def _evaluate(self, t: float, q: Vector, v: Vector, F_s: Vector, lam: Vector) -> CooperativeSignals:
-        terms, err = self._measure(t, q, v)
+    def _evaluate(
+        self, t: float, q: Vector, v: Vector, F_s: Vector, lam: Vector, given: tuple[Vector, Vector] | None = None
+    ) -> CooperativeSignals:
+        terms, err = self._measure(t, q, v, given)
         F_cl_d, internal = self._desired_forces(t, terms)
         F_cl = self._measured_forces(terms, F_s, lam)
         tg = self.targets(t, err, F_cl, F_cl_d)  # eqs 43-44, shared with CooperativeAccelerationLaw
@@ -671,8 +686,10 @@ class CooperativeRobustAdaptive(_CooperativeLaw):
         rho = float(np.linalg.eigvalsh(self.k)[0])
         return d_m / rho, d_m / (rho * float(np.min(self.k_u)))
 
-    def _evaluate(self, t: float, q: Vector, v: Vector, F_s: Vector, lam: Vector) -> CooperativeSignals:
-        terms, err = self._measure(t, q, v)
+    def _evaluate(
+        self, t: float, q: Vector, v: Vector, F_s: Vector, lam: Vector, given: tuple[Vector, Vector] | None = None
+    ) -> CooperativeSignals:
+        terms, err = self._measure(t, q, v, given)
         F_cl_d, internal = self._desired_forces(t, terms)
         F_cl = self._measured_forces(terms, F_s, lam)
         e_f = F_cl - F_cl_d
