@@ -30,15 +30,10 @@ def _box_law(asm, q0):
     )
 
 
-def test_a_controller_step_computes_the_kinematics_once(monkeypatch):
-    """The law, the tasks and the QP read one StepContext: one computeAllTerms, no other kinematics pass."""
-    asm = two_arms_box_on_table(7)
-    q0 = two_arms_box_q(asm)
-    ctrl = HybridController(asm, _box_law(asm, q0), load_sharing="inertia")
-    m = Measurement(0.0, q0, np.zeros(asm.nv), {"contact0": 10.0}, {"left": np.zeros(6), "right": np.zeros(6)})
-    ctrl.torques(0.0, m)  # first step: layouts and caches
+def _count_calls(monkeypatch, names) -> dict[str, int]:
+    """Count the calls of the named Pinocchio functions from now on (the returned dict fills as they run)."""
     calls: dict[str, int] = {}
-    for name in ("computeAllTerms", "forwardKinematics", "framesForwardKinematics", "crba", "computeJointJacobians"):
+    for name in names:
         original = getattr(pin, name)
 
         def counted(*args, _name=name, _f=original, **kw):
@@ -46,6 +41,18 @@ def test_a_controller_step_computes_the_kinematics_once(monkeypatch):
             return _f(*args, **kw)
 
         monkeypatch.setattr(pin, name, counted)
+    return calls
+
+
+def test_a_controller_step_computes_the_kinematics_once(monkeypatch):
+    """The law, the tasks and the QP read one StepContext: one computeAllTerms, no other kinematics pass."""
+    asm = two_arms_box_on_table(7)
+    q0 = two_arms_box_q(asm)
+    ctrl = HybridController(asm, _box_law(asm, q0), load_sharing="inertia")
+    m = Measurement(0.0, q0, np.zeros(asm.nv), {"contact0": 10.0}, {"left": np.zeros(6), "right": np.zeros(6)})
+    ctrl.torques(0.0, m)  # first step: layouts and caches
+    names = ("computeAllTerms", "forwardKinematics", "framesForwardKinematics", "crba", "computeJointJacobians")
+    calls = _count_calls(monkeypatch, names)
     for k in range(1, 4):
         ctrl.torques(1e-3 * k, m._replace(t=1e-3 * k))
     assert calls == {"computeAllTerms": 3}
@@ -119,16 +126,8 @@ def test_a_part2_law_reads_the_contexts_dynamics_and_equals_the_law_alone(monkey
     states = [(1e-3 * k, q0 + 0.01 * rng.standard_normal(q0.size), rng.standard_normal(q0.size)) for k in range(4)]
     ctrl.torques(states[0][0], Measurement(states[0][0], states[0][1], states[0][2], {"contact0": 9.0}, {}))
     alone.step(states[0][0], states[0][1], states[0][2], 9.0)
-    calls: dict[str, int] = {}
     names = ("crba", "computeGeneralizedGravity", "forwardKinematics", "updateFramePlacements")
-    for name in (*names, "computeJointJacobiansTimeVariation", "computeCoriolisMatrix"):
-        original = getattr(pin, name)
-
-        def counted(*args, _name=name, _f=original, **kw):
-            calls[_name] = calls.get(_name, 0) + 1
-            return _f(*args, **kw)
-
-        monkeypatch.setattr(pin, name, counted)
+    calls = _count_calls(monkeypatch, (*names, "computeJointJacobiansTimeVariation", "computeCoriolisMatrix"))
     records = []
     for t, q, v in states[1:]:
         ctrl.torques(t, Measurement(t, q, v, {"contact0": 9.0}, {}))
@@ -159,15 +158,7 @@ def test_a_cooperative_torque_law_reads_the_contexts_dynamics_and_equals_the_law
     for k in range(4):
         v = asm.project_velocity(q0, 0.1 * rng.standard_normal(asm.nv))
         states.append((1e-3 * k, q0, v))
-    calls: dict[str, int] = {}
-    for name in ("crba", "computeGeneralizedGravity", "computeJointJacobiansTimeVariation"):
-        original = getattr(pin, name)
-
-        def counted(*args, _name=name, _f=original, **kw):
-            calls[_name] = calls.get(_name, 0) + 1
-            return _f(*args, **kw)
-
-        monkeypatch.setattr(pin, name, counted)
+    calls = _count_calls(monkeypatch, ("crba", "computeGeneralizedGravity", "computeJointJacobiansTimeVariation"))
     records = []
     for t, q, v in states:
         ctrl.torques(t, Measurement(t, q, v, {"contact0": 20.0}, wrenches))
