@@ -76,3 +76,16 @@ def test_each_mode_runs_its_workload(mode, monkeypatch):
         assert len(ctrl.history) == 3 and plant.state.t > 0.0
     if mode == "none":
         assert len(made[3][0].history) == 0
+
+
+def test_without_valgrind_it_says_so_in_one_line(monkeypatch, capsys):
+    import sim.cache_sim as cs
+
+    def missing(*args, **kwargs):
+        raise FileNotFoundError("valgrind")
+
+    monkeypatch.setattr(cs.subprocess, "Popen", missing)
+    assert main(["--steps", "5"]) == 2
+    assert capsys.readouterr().err.strip() == (
+        "python -m sim.cache_sim: valgrind is not installed (apt-get install valgrind)"
+    )
