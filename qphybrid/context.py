@@ -133,10 +133,7 @@ class StepContext:
         """``Q_s`` at this step's offsets, columns in constraint order (seed Part III eqs 8-9, sign corrected)."""
         Q = self._cache.get("Q")
         if Q is None:
-            r = self._cache.get("r")  # as grasp_offsets
-            if r is None:
-                r = self._cache["r"] = self.kernel.grasp_offsets()
-            Q = self._cache["Q"] = grasp_matrix_unchecked(r, self.grasp_kinds)
+            Q = self._cache["Q"] = grasp_matrix_unchecked(self.grasp_offsets, self.grasp_kinds)
         return Q
 
     def generalized_inverse(self, W: Array | None = None) -> Array:
@@ -248,11 +245,11 @@ class StepContext:
         A constraint frame's are those the step's constraint rows were read from (views, valid for
         this step); any other frame's come from Pinocchio (which also updates ``data.oMf[frame]``).
         """
-        table = self.kernel.table
-        if table is not None and self.nc:  # as _table_row
-            k = table.index.get(frame, -1)
-            if k >= 0:
-                return table.jacobians[k], table.motions[k, :6]
+        k = self._table_row(frame)
+        if k >= 0:
+            table = self.kernel.table
+            assert table is not None  # k >= 0
+            return table.jacobians[k], table.motions[k, :6]
         return self.frame_jacobian(frame), self.frame_acceleration(frame)
 
     def surface_point(self, frame: int, surface: Surface) -> tuple[Array, Array, SurfacePoint]:

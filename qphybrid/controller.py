@@ -58,6 +58,7 @@ from formulations.assembly import Assembly
 from formulations.errors import NonFiniteError, ParameterError, ShapeError, UnknownNameError
 from formulations.jit import kernel
 from formulations.limits import JointLimits
+from qphybrid._checks import trusted
 from qphybrid.errors import QPSolveError
 from qphybrid.inputs import Fallback, Forces, Measurement, Posture
 from qphybrid.laws.base import Law
@@ -274,10 +275,7 @@ class HybridController:
         ``NonFiniteError`` for a bad state, and :class:`~qphybrid.QPSolveError` if the QP fails.
         """
         tt, q, v = self._state(t, state)
-        if forces is None:  # the forces the state carries, if any (as _forces, without the Forces tuple)
-            sf, gw = getattr(state, "surface_forces", None), getattr(state, "grasp_wrenches", None)
-        else:
-            sf, gw = self._forces(state, forces)
+        sf, gw = self._forces(state, forces)
         qp = self.qp
         ctx = qp._evaluate(q, v, tt, sf, gw)  # HybridQP.evaluate, the forces as arguments
         extra = self._posture(ctx.q, ctx.v)
@@ -319,9 +317,7 @@ class HybridController:
         else:
             e = pin.difference(self.assembly.model, q, self._q_ref)[self._act]  # as qphybrid.tasks.posture_task
             target = p.kp * e - p.kd * v[self._act]
-        task = _new(JointAccelerationTask)  # qphybrid._checks.trusted, inline: the fields are ours
-        task.__dict__.update(target=target, joints=None, weight=p.weight, hard=False)
-        return (task,)
+        return (trusted(JointAccelerationTask, target=target, joints=None, weight=p.weight, hard=False),)
 
     @staticmethod
     def _record(t: float, mode: str, d: Any, sol: Solution) -> StepRecord:
@@ -379,7 +375,6 @@ class HybridController:
 
 _new_record = tuple.__new__
 _MISSING = object()
-_new = object.__new__
 #: joint types whose configuration is one coordinate per velocity, ``q_ref - q`` being ``pin.difference``
 _FLAT_JOINTS = frozenset(
     {"JointModelRX", "JointModelRY", "JointModelRZ", "JointModelPX", "JointModelPY", "JointModelPZ"}
@@ -405,14 +400,6 @@ def _posture_into(q: Vector, v: Vector, q_ref: Vector, kp: float, kd: float, out
     """
     for i in range(out.shape[0]):
         out[i] = kp * (q_ref[i] - q[i]) - kd * v[i]
-
-
-@kernel
-def _posture_target(q: Vector, v: Vector, q_ref: Vector, kp: float, kd: float, na: int) -> Vector:
-    """:func:`_posture_into` into a new array of ``na`` entries (compiled)."""
-    out = np.empty(na)
-    _posture_into(q, v, q_ref, kp, kd, out)
-    return out
 
 
 def _jl_slack(sol: Solution) -> float:

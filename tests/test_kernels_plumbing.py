@@ -13,7 +13,7 @@ import pinocchio as pin
 import pytest
 
 from qphybrid.assembler import _arm_cost
-from qphybrid.controller import _flat_actuated, _posture_target
+from qphybrid.controller import _flat_actuated, _posture_into
 from qphybrid.qp import HybridQP, posture_task
 from qphybrid.record import StepRecord
 from qphybrid.terms.forces import _surface_targets
@@ -40,10 +40,12 @@ def test_posture_target_equals_pin_difference(make):
         v = RNG.standard_normal(asm.nv)
         kp, kd = float(RNG.uniform(0, 50)), float(RNG.uniform(0, 20))
         expected = kp * pin.difference(asm.model, q, q_ref)[asm.actuated_v] - kd * v[asm.actuated_v]
-        got = _posture_target(q, v, q_ref, kp, kd, na)
-        assert got.shape == (na,)
+        got = np.full(na, np.nan)
+        _posture_into(q, v, q_ref, kp, kd, got)  # every entry written
         close(got, expected)
-    assert _posture_target(q, v, q_ref, kp, kd, 0).shape == (0,)  # no actuated joint
+    empty = np.empty(0)
+    _posture_into(q, v, q_ref, kp, kd, empty)  # no actuated joint: nothing to write
+    assert empty.shape == (0,)
 
 
 def _model(*joints):

@@ -424,8 +424,7 @@ class CooperativeAccelerationLaw(Law):
             (t, buf[v[0]], e_t, buf[v[2]], xdd, buf[v[4]], self._F_cl_d, e_F, buf[v[6]], F_star, buf[v[8]], None),
         )
         self._last = rec
-        task: Any = _new_object(fu.task_type)
-        task.__dict__.update(fu.task_fields, target=xdd)
+        task: Any = trusted(fu.task_type, **fu.task_fields, target=xdd)
         return _new(Demand, (rec, None, (task,), buf[v[10]] if fu.m else None, buf[v[9]], xdd, e_t, None, None, e_F))
 
     def _update(self, t: float, m: StepContext) -> Demand:
@@ -527,7 +526,6 @@ def _check_finite(rec: AccelerationSignals, who: str) -> None:
 
 
 _new = tuple.__new__  # a NamedTuple from its fields in order, without its keyword __new__
-_new_object = object.__new__
 _NO_MATRIX = np.zeros((0, 0))
 _F64 = np.dtype(np.float64)
 

@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from formulations.errors import ParameterError, ShapeError, UnknownNameError
+from qphybrid._checks import trusted
 from qphybrid.command import Command
 
 if TYPE_CHECKING:
@@ -92,9 +93,9 @@ class Demand(NamedTuple):
         """
         if realization == "torque":
             return Command(tau=self.tau)
-        # the law checked its targets: build the command without the checks of Command.__init__ (as trusted)
-        cmd = _new_object(Command)
-        cmd.__dict__.update(
+        # the law checked its targets: build the command without the checks of Command.__init__
+        return trusted(
+            Command,
             tasks=(*self.tasks, *extra),
             lam=self.lam,
             lam_weight=1.0,
@@ -104,7 +105,6 @@ class Demand(NamedTuple):
             tau=None,
             tau_weight=1.0,
         )
-        return cmd
 
     def soft_command(self, weights: SoftWeights, extra: tuple[AccelerationTask, ...] = ()) -> Command | None:
         """The same targets as weighted least squares (``None`` for a torque demand, which has no targets)."""
@@ -117,9 +117,6 @@ class Demand(NamedTuple):
             f_int=self.f_int,
             f_int_weight=weights.internal,
         )
-
-
-_new_object = object.__new__
 
 
 def check_same_model(law_asm: Assembly, asm: Assembly, who: str) -> None:
