@@ -243,6 +243,19 @@ class ConstraintSpaceTerms(NamedTuple):
         return self.J_w.T @ np.asarray(F, dtype=float)
 
 
+def coriolis_and_gravity(
+    model: pin.Model, data: pin.Data, q: _Vector, v: _Vector, h: _Vector
+) -> tuple[_Vector, _Vector]:
+    """``C(q, qd)`` (``pin.computeCoriolisMatrix`` on ``data``) and ``G = h - C qd`` from a known ``h = C qd + G``.
+
+    The one pass also leaves in ``data`` the joint Jacobians, their time variation, the joint
+    placements and velocities: what ``getFrameJacobian``, ``getFrameJacobianTimeVariation`` and
+    ``getFrameVelocity`` read (the frame placements still need ``updateFramePlacement(s)``).
+    """
+    C = pin.computeCoriolisMatrix(model, data, q, v)
+    return C, h - C @ v
+
+
 class SingleArmConstraintSpace:
     """Seed Part II constraint-space model of a one-arm assembly with one surface contact.
 
@@ -302,15 +315,13 @@ class SingleArmConstraintSpace:
     def terms_given(self, data: pin.Data, q: _Vector, v: _Vector, M: _Vector, h: _Vector) -> ConstraintSpaceTerms:
         """:meth:`terms` with ``M(q)`` and ``h = C(q, qd) qd + G(q)`` already evaluated (a controller's step).
 
-        ``q``, ``v``, ``M`` and ``h`` must be finite and of the model's sizes (not checked). One
-        ``computeCoriolisMatrix`` on ``data`` gives ``C`` and leaves the joint Jacobians, their
-        time variation, placements and velocities that the frame's terms read; ``G = h - C qd``.
-        Equal to :meth:`terms` to round-off.
+        ``q``, ``v``, ``M`` and ``h`` must be finite and of the model's sizes (not checked);
+        ``C`` and ``G`` by :func:`coriolis_and_gravity`.  Equal to :meth:`terms` to round-off.
         """
         model = self.assembly.model
-        C = pin.computeCoriolisMatrix(model, data, q, v)
+        C, G = coriolis_and_gravity(model, data, q, v, h)
         pin.updateFramePlacement(model, data, self.frame)
-        return self._terms(data, q, v, M, C, h - C @ v)
+        return self._terms(data, q, v, M, C, G)
 
     def _terms(
         self, data: pin.Data, q: _Vector, v: _Vector, M: _Vector, C: _Vector, G: _Vector

@@ -57,7 +57,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from formulations._checks import as_vector
 from formulations.assembly import Assembly, Contact
-from formulations.constraint_space import checked_inverse
+from formulations.constraint_space import checked_inverse, coriolis_and_gravity
 from formulations.errors import ParameterError, SingularJacobianError
 from formulations.grasp import grasp_matrix, null_space, object_dynamics_terms
 from formulations.spatial import skew
@@ -279,15 +279,14 @@ class CooperativeConstraintSpace:
     def terms_given(self, data: pin.Data, q: _Vector, v: _Vector, M: _Vector, h: _Vector) -> CooperativeTerms:
         """:meth:`terms` with ``M(q)`` (full) and ``h = C(q, qd) qd + G(q)`` already evaluated (a controller's step).
 
-        ``q``, ``v``, ``M`` and ``h`` must be finite and of the model's sizes (not checked). One
-        ``computeCoriolisMatrix`` on ``data`` gives ``C`` and leaves the joint Jacobians, their time
-        variation, placements and velocities that the frames' terms read; ``G = h - C qd``. Equal
-        to :meth:`terms` to round-off.
+        ``q``, ``v``, ``M`` and ``h`` must be finite and of the model's sizes (not checked);
+        ``C`` and ``G`` by :func:`~formulations.constraint_space.coriolis_and_gravity`.  Equal to
+        :meth:`terms` to round-off.
         """
         model = self.assembly.model
-        C = pin.computeCoriolisMatrix(model, data, q, v)
+        C, G = coriolis_and_gravity(model, data, q, v, h)
         pin.updateFramePlacements(model, data)
-        return self._terms(data, q, v, M, C, h - C @ v)
+        return self._terms(data, q, v, M, C, G)
 
     def _terms(
         self,
