@@ -44,14 +44,10 @@ class _Slot:
         self.cuts: tuple[slice | None, slice | None, slice | None] = (None, None, None)
         if problem is not None and problem._stacked is not None:
             C, U, L, ms = problem._stacked
-            m_eq, m_in = shape[1], shape[2]
+            m_in = shape[2]
             self.buffers = (C, U, L)
             self.eq = (L[ms + m_in :], U[ms + m_in :])
-            self.cuts = (
-                slice(ms + m_in, None) if m_eq else None,
-                slice(ms, ms + m_in) if m_in else None,
-                slice(0, ms) if ms else None,
-            )
+            self.cuts = _cuts(shape)
 
     def update(self, problem: Problem, A: Array, bu: Array, bl: Array) -> int:
         """DAQP's update to ``problem`` over the buffers ``A, bu, bl``; its exit flag.
@@ -67,6 +63,17 @@ class _Slot:
 
 
 _new_raw = tuple.__new__  # a NamedTuple's __new__ is a Python function; the fields are in order
+
+
+def _cuts(key: Any) -> tuple[slice | None, slice | None, slice | None]:
+    """The slices of DAQP's duals ``(y, z, z_box)`` for a problem of shape ``key`` (None: no such rows)."""
+    m_eq, m_in = key[1], key[2]
+    ms = key[0] if key[3] else 0
+    return (
+        slice(ms + m_in, None) if m_eq else None,
+        slice(ms, ms + m_in) if m_in else None,
+        slice(0, ms) if ms else None,
+    )
 
 
 class DaqpSolver(QPSolver):
@@ -135,28 +142,10 @@ class DaqpSolver(QPSolver):
             Ac, bu, bl = slot.buffers  # type: ignore[misc]
             flag = slot.update(problem, Ac, bu, bl)
             if flag < 0:
-                self._reset()
-                return _Raw(None, None, None, None, False, f"update exitflag {flag}", None)
+                return self._failed("update", flag)
             self._model, self._key = model, slot.P_shape
             x, fval, exitflag, info = model.solve()
-            if exitflag == 1:
-                lam = info["lam"]
-                sy, sz, sb = slot.cuts
-                return _new_raw(
-                    _Raw,
-                    (
-                        x,
-                        None if sy is None else lam[sy],
-                        None if sz is None else lam[sz],
-                        None if sb is None else lam[sb],
-                        True,
-                        "optimal",
-                        int(info["iterations"]),
-                        float(fval),
-                        lam,
-                    ),
-                )
-            return self._answer(x, fval, exitflag, info, slot.P_shape, problem._stacked)
+            return self._answer(x, fval, exitflag, info, slot.cuts, problem._stacked)
         key = problem.shape_key()
         st = problem._stacked
         m_in = key[2]
@@ -187,8 +176,7 @@ class DaqpSolver(QPSolver):
                 kwargs["primal_start"] = warm.x
             flag, _ = model.setup(problem.P, problem.q, Ac, bu, bl, sense, **kwargs)
             if flag < 0:
-                self._reset()
-                return _Raw(None, None, None, None, False, f"setup exitflag {flag}", None)
+                return self._failed("setup", flag)
             if len(self._slots) >= _MAX_SLOTS:
                 self._slots.pop(next(iter(self._slots)))
             slot = _Slot(problem if st is not None else None, model, problem.P.tobytes(), sense, key)
@@ -196,29 +184,37 @@ class DaqpSolver(QPSolver):
         else:
             flag = slot.update(problem, Ac, bu, bl)
             if flag < 0:
-                self._reset()
-                return _Raw(None, None, None, None, False, f"update exitflag {flag}", None)
+                return self._failed("update", flag)
         self._model, self._key = slot.model, key
         x, fval, exitflag, info = self._model.solve()
-        return self._answer(x, fval, exitflag, info, key, st)
+        return self._answer(x, fval, exitflag, info, _cuts(key), st)
+
+    def _failed(self, stage: str, flag: int) -> _Raw:
+        """A setup or update that DAQP refused: the workspace dropped, the failure as a ``_Raw``."""
+        self._reset()
+        return _Raw(None, None, None, None, False, f"{stage} exitflag {flag}", None)
 
     @staticmethod
-    def _answer(x: Any, fval: Any, exitflag: Any, info: Any, key: Any, st: Any) -> _Raw:
-        """DAQP's answer as a ``_Raw`` (``key``: the problem's shape key; ``st``: its stacked buffers, if any)."""
+    def _answer(
+        x: Any, fval: Any, exitflag: Any, info: Any, cuts: tuple[slice | None, slice | None, slice | None], st: Any
+    ) -> _Raw:
+        """DAQP's answer as a ``_Raw`` (``cuts``: :func:`_cuts` of the problem; ``st``: its stacked buffers, if any)."""
         if exitflag < 1:
             status = f"exitflag {exitflag} ({_DAQP_STATUS.get(int(exitflag), 'unknown')})"
             return _Raw(None, None, None, None, False, status, int(info.get("iterations", -1)))
-        m_eq, m_in = key[1], key[2]
-        ms = key[0] if key[3] else 0
         lam = info["lam"]
-        return _Raw(
-            x,
-            lam[ms + m_in :] if m_eq else None,
-            lam[ms : ms + m_in] if m_in else None,
-            lam[:ms] if ms else None,
-            True,
-            "optimal" if exitflag == 1 else f"exitflag {exitflag} ({_DAQP_STATUS.get(int(exitflag), 'unknown')})",
-            int(info["iterations"]),
-            float(fval),
-            lam if st is not None else None,
+        sy, sz, sb = cuts
+        return _new_raw(
+            _Raw,
+            (
+                x,
+                None if sy is None else lam[sy],
+                None if sz is None else lam[sz],
+                None if sb is None else lam[sb],
+                True,
+                "optimal" if exitflag == 1 else f"exitflag {exitflag} ({_DAQP_STATUS.get(int(exitflag), 'unknown')})",
+                int(info["iterations"]),
+                float(fval),
+                lam if st is not None else None,
+            ),
         )
