@@ -382,25 +382,19 @@ class Elimination:
         self, L: Array, A: Array, b: Array, rhs: Array, sign: float, *, object_only: bool = False
     ) -> None:
         """:meth:`qdd_rows` with ``b = sign * rhs`` written first (``sign``: 1 or -1; ``rhs`` has ``b``'s shape)."""
-        if not self.reduced:
-            if sign < 0:
-                np.negative(rhs, out=b)
-            else:
-                b[:] = rhs
-            A[:, : self.nv] = L
-            return
-        key = (L.shape, A.shape, b.shape, rhs.shape, rhs.dtype)
-        if key not in self._fits:
-            if rhs.shape != b.shape or rhs.dtype != np.float64:  # as NumPy assigns it (broadcast, cast)
-                if sign < 0:
-                    np.negative(rhs, out=b)
-                else:
-                    b[:] = rhs
-                self.qdd_rows(L, A, b, object_only=object_only)
+        if self.reduced:  # one compiled call once the shapes passed the checks
+            key = (L.shape, A.shape, b.shape, rhs.shape, rhs.dtype)
+            if key not in self._fits and rhs.shape == b.shape and rhs.dtype == np.float64:
+                self._check_rows(L, self.nv, A, b)
+                self._fit(key)
+            if key in self._fits:
+                _qdd_rows_from(L, self.K, self.k0, A, b, self.lam.start, object_only, rhs, sign)
                 return
-            self._check_rows(L, self.nv, A, b)
-            self._fit(key)
-        _qdd_rows_from(L, self.K, self.k0, A, b, self.lam.start, object_only, rhs, sign)
+        if sign < 0:  # as NumPy assigns it (broadcast, cast)
+            np.negative(rhs, out=b)
+        else:
+            b[:] = rhs
+        self.qdd_rows(L, A, b, object_only=object_only)
 
     def _check_rows(self, L: Array | None, width: int, A: Array, b: Array) -> None:
         """The kernels do not check their bounds: a term's rows must fit (as NumPy's products would insist)."""
