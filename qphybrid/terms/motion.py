@@ -95,10 +95,7 @@ def task_kind(rows: TaskRows, task: AccelerationTask, n_arm: int, nv: int) -> tu
     k = rows.b.size
     J = rows.J
     if J is None:
-        cols = rows.columns
-        hit = _ARM_COLUMNS.get(id(cols))  # arm_columns' memory, looked up here first
-        arm = hit[2] if hit is not None and hit[0] is cols and hit[1] == n_arm else arm_columns(cols, n_arm)  # type: ignore[arg-type]
-        if arm:
+        if arm_columns(cast(IntArray, rows.columns), n_arm):
             return ("hard-cols", k) if task.hard else ("diag", 0)
         return ("hard", k) if task.hard else ("soft", k)
     if J.shape != (k, nv):
