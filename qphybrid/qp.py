@@ -47,7 +47,7 @@ from formulations.assembly import Assembly
 from formulations.errors import ParameterError, ShapeError
 from formulations.jit import kernel
 from formulations.limits import JointLimits
-from qphybrid._checks import _states
+from qphybrid._checks import _states, trusted
 from qphybrid.assembler import Layout
 from qphybrid.command import (
     Command,
@@ -113,7 +113,6 @@ __all__ = [
 
 
 _NO_JOINT_LIMITS = np.zeros(0, dtype=np.int8)
-_new = object.__new__  # a Solution without its __init__: the fields are the library's own (qphybrid._checks.trusted)
 
 
 class HybridQP:
@@ -458,9 +457,8 @@ class HybridQP:
             limit_active = _torque_limit_active(tau, self._lo_active, self._hi_active)
             jl_active = _NO_JOINT_LIMITS if jl is None else jl.active(qdd)
             max_slack = max(x[lay.slack_span].tolist(), default=0.0)
-        sol = _new(Solution)
-        fields = sol.__dict__
-        fields.update(
+        sol = trusted(
+            Solution,
             tau=tau,
             qdd=qdd,
             lam=lam,
@@ -483,6 +481,7 @@ class HybridQP:
         )
         # Solution's cached properties, as they compute them: the slacks are finite (the solver checked x)
         # and consecutive in x
+        fields = sol.__dict__
         fields["max_slack"] = max_slack
         if dec is not None:
             fields["active_limits"] = tuple(compress(self.joint_names, limit_active.tolist())) if n_tau else ()
