@@ -34,6 +34,12 @@ def trusted(cls: type[_T], **fields: Any) -> _T:
     return obj
 
 
+#: A NamedTuple from its fields in order, ``new_tuple(Cls, (a, b, ...))``, without its keyword
+#: ``__new__`` (a Python function): for the records the library builds on the per-step path,
+#: every field given.
+new_tuple = tuple.__new__
+
+
 def _vec(value: ArrayLike, name: str) -> Array:
     """A finite float 1-D vector (the fast path of :func:`formulations._checks.as_vector`, same errors)."""
     arr = np.asarray(value, dtype=float) if type(value) is not np.ndarray or value.dtype != np.float64 else value

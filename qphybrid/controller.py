@@ -58,7 +58,7 @@ from formulations.assembly import Assembly
 from formulations.errors import NonFiniteError, ParameterError, ShapeError, UnknownNameError
 from formulations.jit import kernel
 from formulations.limits import JointLimits
-from qphybrid._checks import trusted
+from qphybrid._checks import new_tuple, trusted
 from qphybrid.errors import QPSolveError
 from qphybrid.inputs import Fallback, Forces, Measurement, Posture
 from qphybrid.laws.base import Law
@@ -322,7 +322,7 @@ class HybridController:
     @staticmethod
     def _record(t: float, mode: str, d: Any, sol: Solution) -> StepRecord:
         # positionally, in StepRecord's field order: a NamedTuple's keyword __new__ costs microseconds per step
-        return _new_record(
+        return new_tuple(
             StepRecord,
             (
                 t,
@@ -373,7 +373,6 @@ class HybridController:
         )
 
 
-_new_record = tuple.__new__
 _MISSING = object()
 #: joint types whose configuration is one coordinate per velocity, ``q_ref - q`` being ``pin.difference``
 _FLAT_JOINTS = frozenset(

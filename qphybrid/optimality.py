@@ -27,6 +27,7 @@ from typing import NamedTuple, cast
 import numpy as np
 
 from formulations.jit import kernel
+from qphybrid._checks import new_tuple
 from qphybrid.problem import _MAX, INF, Array, Problem
 
 #: A row within this of its side, relative to ``1 + max |row value|`` (as :meth:`Problem.violation`), is on it:
@@ -328,7 +329,4 @@ def _stacked_eval(problem: Problem, x: Array, d: Array) -> tuple[bool, float, KK
     floor2 = gradient_floor(problem) ** 2 if os else 0.0
     k = nb + problem._key[2]  # type: ignore[attr-defined]
     finite, viol, stat, comp = _stacked_measures(C, U, L, problem.P, problem.q, x, d, nb, k, os or 0.0, floor2)
-    return finite, viol, _new_kkt(KKT, (stat, 0.0, comp))
-
-
-_new_kkt = tuple.__new__  # a NamedTuple's __new__ is a Python function; the fields are in order
+    return finite, viol, new_tuple(KKT, (stat, 0.0, comp))

@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from formulations.errors import ParameterError
+from qphybrid._checks import trusted
 from qphybrid.errors import QPSolveError
 from qphybrid.optimality import _stacked_eval, kkt_residuals
 from qphybrid.problem import INF, Array, Problem, QPResult, WarmStart, _as_warm, _Raw
@@ -155,8 +156,8 @@ class QPSolver(ABC):
                 violation=viol,
             )
         # the frozen dataclass's __init__ costs a microsecond per call on the control path; the fields are ours
-        res = object.__new__(QPResult)
-        res.__dict__.update(
+        return trusted(
+            QPResult,
             x=x,
             y=raw.y,
             z=raw.z,
@@ -170,7 +171,6 @@ class QPSolver(ABC):
             kkt=kkt,
             duals_estimated=estimated,
         )
-        return res
 
     @abstractmethod
     def _solve(self, problem: Problem, warm: WarmStart | None) -> _Raw:

@@ -6,6 +6,7 @@ from typing import Any, cast
 
 import numpy as np
 
+from qphybrid._checks import new_tuple
 from qphybrid.backends.base import QPSolver, _check_settings, _clip, _lower_rows
 from qphybrid.problem import INF, Array, Problem, WarmStart, _Raw
 
@@ -60,9 +61,6 @@ class _Slot:
             return int(self.model.update(f=problem.q, A=A, bupper=bu, blower=bl))
         self.P = P_now
         return int(self.model.update(H=problem.P, f=problem.q, A=A, bupper=bu, blower=bl))
-
-
-_new_raw = tuple.__new__  # a NamedTuple's __new__ is a Python function; the fields are in order
 
 
 def _cuts(key: Any) -> tuple[slice | None, slice | None, slice | None]:
@@ -204,7 +202,7 @@ class DaqpSolver(QPSolver):
             return _Raw(None, None, None, None, False, status, int(info.get("iterations", -1)))
         lam = info["lam"]
         sy, sz, sb = cuts
-        return _new_raw(
+        return new_tuple(
             _Raw,
             (
                 x,

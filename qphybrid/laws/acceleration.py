@@ -37,7 +37,7 @@ from formulations.errors import NonFiniteError, ParameterError, ShapeError
 from formulations.grasp import grasp_matrix
 from formulations.jit import kernel
 from formulations.surfaces import Plane
-from qphybrid._checks import trusted
+from qphybrid._checks import new_tuple, trusted
 from qphybrid.context import StepContext
 from qphybrid.laws.base import Demand, Law, check_same_model
 from qphybrid.laws.cooperative import internal_force_coordinates
@@ -419,13 +419,15 @@ class CooperativeAccelerationLaw(Law):
         st.keep(t, {"e_F": kept})
         v = fu.views
         xdd, e_t, e_F, F_star = buf[v[3]], buf[v[1]], buf[v[5]], buf[v[7]]
-        rec = _new(
+        rec = new_tuple(
             AccelerationSignals,
             (t, buf[v[0]], e_t, buf[v[2]], xdd, buf[v[4]], self._F_cl_d, e_F, buf[v[6]], F_star, buf[v[8]], None),
         )
         self._last = rec
         task: Any = trusted(fu.task_type, **fu.task_fields, target=xdd)
-        return _new(Demand, (rec, None, (task,), buf[v[10]] if fu.m else None, buf[v[9]], xdd, e_t, None, None, e_F))
+        return new_tuple(
+            Demand, (rec, None, (task,), buf[v[10]] if fu.m else None, buf[v[9]], xdd, e_t, None, None, e_F)
+        )
 
     def _update(self, t: float, m: StepContext) -> Demand:
         """:meth:`update` without the compiled common case."""
@@ -500,7 +502,7 @@ def _signals(
 ) -> AccelerationSignals:
     x_t, e_t, ed_t = err[:3]
     xdd, force_d, e_force, e_integral, force_star = tg
-    return _new(
+    return new_tuple(
         AccelerationSignals, (t, x_t, e_t, ed_t, xdd, force, force_d, e_force, e_integral, force_star, internal, x_f)
     )
 
@@ -525,7 +527,6 @@ def _check_finite(rec: AccelerationSignals, who: str) -> None:
             raise NonFiniteError(f"{who} produced a non-finite {name} {value.tolist()} at t={rec.t}")
 
 
-_new = tuple.__new__  # a NamedTuple from its fields in order, without its keyword __new__
 _NO_MATRIX = np.zeros((0, 0))
 _F64 = np.dtype(np.float64)
 

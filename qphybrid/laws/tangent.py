@@ -27,6 +27,7 @@ from formulations.assembly import Assembly
 from formulations.errors import ParameterError, UnknownNameError
 from formulations.jit import kernel
 from formulations.surfaces import Plane, Surface
+from qphybrid._checks import new_tuple
 from qphybrid.context import StepContext
 from qphybrid.laws.tasks import TangentErrors, TangentTask
 from qphybrid.tasks import AccelerationTask, TaskContext, TaskRows
@@ -203,10 +204,7 @@ class SurfaceTangentTask(AccelerationTask):
         dim = T.shape[0]  # layout.dim
         J, b = np.empty((dim, J6.shape[1])), np.empty(dim)
         _tangent_task_rows(T, J6, acc, drift, layout.n_positions, self.target, J, b)
-        return _new(TaskRows, (J, b, None, hit[3]))
-
-
-_new = tuple.__new__  # a NamedTuple from its fields in order
+        return new_tuple(TaskRows, (J, b, None, hit[3]))
 
 
 def _task_constants(

@@ -26,11 +26,11 @@ from numpy.typing import ArrayLike, NDArray
 
 from formulations.errors import ParameterError
 from formulations.jit import kernel
+from qphybrid._checks import new_tuple
 from qphybrid.laws.tasks import DesiredVector, SampledStates, TangentErrors, diagonal_gain
 
 Vector = NDArray[np.float64]
 Target = ArrayLike | Callable[[float], ArrayLike]
-_new = tuple.__new__  # a NamedTuple from its fields in order, without its keyword __new__
 
 __all__ = ["CooperativeForces", "ForceMotionTargets", "Targets", "cooperative_forces"]
 
@@ -81,7 +81,7 @@ class ForceMotionTargets:
             forces,
         )
         self.states.accept(t, {"e_F": forces[1]})
-        return _new(Targets, (xdd_t, force_d, forces[0], forces[1], forces[2]))
+        return new_tuple(Targets, (xdd_t, force_d, forces[0], forces[1], forces[2]))
 
     def reset(self) -> None:
         """The integral back to its initial value."""

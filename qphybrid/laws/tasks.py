@@ -39,6 +39,7 @@ from numpy.typing import ArrayLike, NDArray
 from formulations._checks import as_matrix, as_spd, as_vector, finite
 from formulations.errors import ParameterError, ShapeError
 from formulations.jit import kernel
+from qphybrid._checks import new_tuple
 from qphybrid.laws.trajectory import NotTwiceDifferentiableError, Trajectory, TrajectoryPoint, require_trajectory
 
 __all__ = [
@@ -315,11 +316,10 @@ class TangentTask:
             assert self.orientation is not None
             o = self.orientation(t)
             _spatial_errors(positions, R, o.R, p.q, p.qd, p.qdd, xd_t, o.omega, o.omega_dot, out)
-        return _new(TangentErrors, tuple(out))
+        return new_tuple(TangentErrors, tuple(out))
 
 
 _NONE = np.zeros(0)
-_new = tuple.__new__  # a NamedTuple from its fields in order
 
 
 @kernel
